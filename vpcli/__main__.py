@@ -1,0 +1,5 @@
+"""Run the command-line interface with ``python -m vpcli``."""
+
+from vpcli.cli import main
+
+main()

@@ -1,0 +1,118 @@
+"""Dense optical flow between two gray frames, with OpenCV back ends (DIS, Farneback, LK)."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from vpcli.config import FlowParams
+from vpcli.core.records import FloatArray, ImageU8
+
+_DIS_PRESETS = {
+    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+
+
+class FlowEstimator(Protocol):
+    """Computes the dense flow (H, W, 2) float32, pixels per frame, from prev to cur."""
+
+    def __call__(self, prev: ImageU8, cur: ImageU8) -> FloatArray:
+        """Return the flow at every pixel of ``prev``: where it moved to in ``cur``."""
+        ...
+
+
+class DisFlow:
+    """OpenCV's Dense Inverse Search flow."""
+
+    def __init__(self, preset: str) -> None:
+        self._dis = cv2.DISOpticalFlow.create(_DIS_PRESETS[preset])
+
+    def __call__(self, prev: ImageU8, cur: ImageU8) -> FloatArray:
+        """Return the dense DIS flow."""
+        flow = self._dis.calc(prev, cur, None)
+        return np.asarray(flow, dtype=np.float32)
+
+
+class FarnebackFlow:
+    """OpenCV's Farneback polynomial-expansion flow."""
+
+    def __init__(self, params: FlowParams) -> None:
+        self._p = params
+
+    def __call__(self, prev: ImageU8, cur: ImageU8) -> FloatArray:
+        """Return the dense Farneback flow."""
+        p = self._p
+        flow = cv2.calcOpticalFlowFarneback(
+            prev,
+            cur,
+            None,
+            p.farneback_pyr_scale,
+            p.farneback_levels,
+            p.farneback_winsize_px,
+            p.farneback_iterations,
+            p.farneback_poly_n,
+            p.farneback_poly_sigma,
+            0,
+        )
+        return np.asarray(flow, dtype=np.float32)
+
+
+class GridLucasKanadeFlow:
+    """Pyramidal Lucas-Kanade on a regular grid (the paper's choice), made dense.
+
+    Grid points whose tracking fails get NaN flow; the dense field is the bilinear
+    upsampling of the grid, so a failed point spreads NaN over its cell, which the
+    tolerance test then marks as obstacle.
+    """
+
+    def __init__(self, params: FlowParams) -> None:
+        self._step = params.lk_grid_step_px
+        self._win = (params.lk_window_px, params.lk_window_px)
+        self._levels = params.lk_levels
+        self._shape: tuple[int, int] | None = None
+        self._points = np.empty((0, 1, 2), np.float32)
+        self._grid_shape = (0, 0)
+
+    def _grid(self, shape: tuple[int, int]) -> None:
+        """Lay the grid of tracked points for an image shape."""
+        h, w = shape
+        gh, gw = max(2, h // self._step), max(2, w // self._step)
+        ys = (np.arange(gh, dtype=np.float32) + 0.5) * (h / gh) - 0.5
+        xs = (np.arange(gw, dtype=np.float32) + 0.5) * (w / gw) - 0.5
+        gx, gy = np.meshgrid(xs, ys)
+        self._points = np.stack([gx, gy], axis=-1).reshape(-1, 1, 2).astype(np.float32)
+        self._grid_shape = (gh, gw)
+        self._shape = shape
+
+    def __call__(self, prev: ImageU8, cur: ImageU8) -> FloatArray:
+        """Return the grid LK flow, upsampled to every pixel."""
+        shape = (prev.shape[0], prev.shape[1])
+        if shape != self._shape:
+            self._grid(shape)
+        nxt, status, _err = cv2.calcOpticalFlowPyrLK(
+            prev,
+            cur,
+            self._points,
+            None,
+            winSize=self._win,
+            maxLevel=self._levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+        )
+        grid = (nxt - self._points).reshape(*self._grid_shape, 2)
+        grid[status.reshape(self._grid_shape) == 0] = np.nan
+        h, w = shape
+        dense = cv2.resize(grid, (w, h), interpolation=cv2.INTER_LINEAR)
+        return np.asarray(dense, dtype=np.float32)
+
+
+def make_flow(params: FlowParams) -> FlowEstimator:
+    """Return the flow estimator the parameters name."""
+    if params.method == "dis":
+        return DisFlow(params.dis_preset)
+    if params.method == "farneback":
+        return FarnebackFlow(params)
+    return GridLucasKanadeFlow(params)

@@ -1,0 +1,258 @@
+"""The per-frame visual-potential step: flow, plane fit, dominant plane, potential, command."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from vpcli.config import PipelineParams
+from vpcli.core.control import STOP, motion_command
+from vpcli.core.flow import FlowEstimator, make_flow
+from vpcli.core.plane import (
+    dominant_plane,
+    fit_planar_motion,
+    planar_flow_at,
+    sample_correspondences,
+)
+from vpcli.core.potential import control_force, gradient_field, mean_planar_flow_on_plane
+from vpcli.core.records import FloatArray, FrameResult, ImageU8, Layers, PlaneFit, Status
+from vpcli.errors import UsageError
+
+PlaneHook = Callable[[ImageU8], ImageU8]
+"""Called with the dominant plane before the potential is computed; returns the plane to use."""
+
+
+def to_gray(image: np.ndarray) -> ImageU8:
+    """Return a uint8 gray image from gray, BGR or BGRA input."""
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[..., 0]
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code)
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected uint8 pixels, got {image.dtype}")
+    return np.ascontiguousarray(image)
+
+
+class Pipeline:
+    """Runs the visual-potential method on a stream of gray frames, one pair at a time."""
+
+    def __init__(self, params: PipelineParams, *, layers: bool = False) -> None:
+        self.params = params.validate()
+        self.layers = layers
+        self._flow: FlowEstimator = make_flow(params.flow)
+        self._prev: ImageU8 | None = None
+        self._input_shape: tuple[int, int] | None = None
+        self._coords: tuple[FloatArray, FloatArray] | None = None
+        self._grid: tuple[FloatArray, FloatArray, np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        """Forget the previous frame: the next frame starts a new pair."""
+        self._prev = None
+        self._input_shape = None
+
+    def prepare(self, gray: ImageU8) -> ImageU8:
+        """Crop the region of interest and scale a gray input frame for processing."""
+        fp = self.params.frames
+        if fp.roi_px is not None:
+            x, y, w, h = fp.roi_px
+            ih, iw = gray.shape
+            if x + w > iw or y + h > ih:
+                raise UsageError(
+                    f"region of interest x={x} y={y} w={w} h={h} does not fit the "
+                    f"{iw}x{ih} frame"
+                )
+            gray = gray[y : y + h, x : x + w]
+        if fp.scale != 1.0:
+            ih, iw = gray.shape
+            size = (max(8, round(iw * fp.scale)), max(8, round(ih * fp.scale)))
+            interp = cv2.INTER_AREA if fp.scale < 1.0 else cv2.INTER_LINEAR
+            gray = cv2.resize(gray, size, interpolation=interp)
+        return np.ascontiguousarray(gray)
+
+    def step(
+        self,
+        image: np.ndarray,
+        *,
+        frame_index: int,
+        timestamp_ns: int,
+        plane_hook: PlaneHook | None = None,
+    ) -> FrameResult | None:
+        """Add a frame; return the result of the pair it ends, or None for a first frame.
+
+        A frame whose size differs from the previous one starts a new pair.
+        """
+        gray = to_gray(image)
+        shape = (gray.shape[0], gray.shape[1])
+        if shape[0] < 8 or shape[1] < 8:
+            self.reset()
+            return None
+        cur = self.prepare(gray)
+        prev = self._prev
+        restart = self._input_shape != shape
+        self._prev = cur
+        self._input_shape = shape
+        if prev is None or restart:
+            return None
+        return self._pair(prev, cur, frame_index, timestamp_ns, plane_hook)
+
+    def _pixel_coords(self, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
+        """Return cached per-pixel x and y coordinate arrays for a processed shape."""
+        if self._coords is None or self._coords[0].shape != shape:
+            h, w = shape
+            xs = np.arange(w, dtype=np.float32)
+            ys = np.arange(h, dtype=np.float32)
+            gx, gy = np.meshgrid(xs, ys)
+            self._coords = (gx, gy)
+        return self._coords
+
+    def _pair(
+        self,
+        prev: ImageU8,
+        cur: ImageU8,
+        frame_index: int,
+        timestamp_ns: int,
+        plane_hook: PlaneHook | None,
+    ) -> FrameResult:
+        """Run the method on one processed frame pair."""
+        p = self.params
+        flow = self._flow(prev, cur)
+        finite = np.isfinite(flow).all(axis=2)
+        src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
+        moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
+        threshold = p.plane.tolerance_px + p.plane.tolerance_rel * (
+            float(np.median(moved)) if len(moved) else 0.0
+        )
+        fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
+        h, w = cur.shape
+        if fit is None:
+            return self._without_plane(
+                frame_index, timestamp_ns, cur, flow, None, np.zeros((h, w), np.uint8), 0.0
+            )
+        xs, ys = self._pixel_coords((h, w))
+        ux, uy = planar_flow_at(fit.matrix, xs, ys)
+        safe_flow = flow if finite.all() else np.where(finite[..., None], flow, np.inf)
+        plane = dominant_plane(
+            safe_flow,
+            ux,
+            uy,
+            tolerance_px=p.plane.tolerance_px,
+            tolerance_rel=p.plane.tolerance_rel,
+            clean_px=p.plane.clean_px,
+        )
+        fraction = float(np.count_nonzero(plane)) / plane.size
+        on = plane > 0
+        planar_px = (
+            float(np.median(np.hypot(ux[on][::7], uy[on][::7]))) if on.any() else 0.0
+        )
+        if fraction < p.plane.min_fraction:
+            return self._without_plane(
+                frame_index, timestamp_ns, cur, flow, fit, plane, fraction, ux, uy, planar_px
+            )
+        if plane_hook is not None:
+            plane = plane_hook(plane)
+        if planar_px < p.control.min_motion_px:
+            status, command = Status.NO_MOTION, STOP
+            grad = None
+        else:
+            grad = gradient_field(plane, sigma_px=p.field.sigma_px)
+            force = control_force(
+                grad.mean(),
+                mean_planar_flow_on_plane(plane, ux, uy),
+                repulsive_weight=p.field.repulsive_weight,
+                attractive_weight=p.field.attractive_weight,
+            )
+            status, command = Status.OK, motion_command(*force, p.control)
+        layers = self._layers(cur, flow, plane, ux, uy, grad) if self.layers else None
+        return FrameResult(
+            frame_index=frame_index,
+            timestamp_ns=timestamp_ns,
+            status=status,
+            plane_fraction=fraction,
+            command=command,
+            planar_flow_px=planar_px,
+            fit=fit,
+            layers=layers,
+            scale=p.frames.scale,
+        )
+
+    def _without_plane(
+        self,
+        frame_index: int,
+        timestamp_ns: int,
+        cur: ImageU8,
+        flow: FloatArray,
+        fit: PlaneFit | None,
+        plane: ImageU8,
+        fraction: float,
+        ux: FloatArray | None = None,
+        uy: FloatArray | None = None,
+        planar_px: float = 0.0,
+    ) -> FrameResult:
+        """Return the result of a pair in which no fit reached the minimum plane fraction."""
+        layers = None
+        if self.layers:
+            zeros = np.zeros(cur.shape, np.float32)
+            layers = self._layers(
+                cur, flow, plane, zeros if ux is None else ux, zeros if uy is None else uy, None
+            )
+        return FrameResult(
+            frame_index=frame_index,
+            timestamp_ns=timestamp_ns,
+            status=Status.NO_PLANE,
+            plane_fraction=fraction,
+            command=STOP,
+            planar_flow_px=planar_px,
+            fit=fit,
+            layers=layers,
+            scale=self.params.frames.scale,
+        )
+
+    def _layers(
+        self,
+        cur: ImageU8,
+        flow: FloatArray,
+        plane: ImageU8,
+        ux: FloatArray,
+        uy: FloatArray,
+        grad: object,
+    ) -> Layers:
+        """Sample the vector fields on the display grid."""
+        from vpcli.core.potential import GradientField
+
+        h, w = cur.shape
+        if self._grid is None or self._grid[2].shape != (h, w):
+            step = self.params.field.grid_step_px
+            ys = np.arange(step // 2, h, step)
+            xs = np.arange(step // 2, w, step)
+            gx, gy = np.meshgrid(xs, ys)
+            iy, ix = gy.reshape(-1), gx.reshape(-1)
+            self._grid = (
+                ix.astype(np.float32),
+                iy.astype(np.float32),
+                np.zeros((h, w), np.uint8),
+                np.stack([iy, ix]),
+            )
+        x_px, y_px, _, idx = self._grid
+        iy, ix = idx[0], idx[1]
+        fl = np.nan_to_num(flow[iy, ix], nan=0.0, posinf=0.0, neginf=0.0)
+        planar = np.stack([ux[iy, ix], uy[iy, ix]], axis=1)
+        if isinstance(grad, GradientField):
+            gxs, gys = grad.sample(x_px, y_px)
+            gradient = np.stack([gxs, gys], axis=1) * self.params.field.repulsive_weight
+        else:
+            gradient = np.zeros_like(planar)
+        on = (plane[iy, ix] > 0)[:, None]
+        potential = gradient - self.params.field.attractive_weight * planar * on
+        return Layers(
+            image=cur,
+            dominant_plane=plane,
+            grid_x_px=x_px,
+            grid_y_px=y_px,
+            flow=fl.astype(np.float32),
+            planar_flow=planar.astype(np.float32),
+            gradient=gradient.astype(np.float32),
+            potential=potential.astype(np.float32),
+        )

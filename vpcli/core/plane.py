@@ -1,0 +1,126 @@
+"""Planar motion fitted robustly to the flow, and the dominant-plane tolerance test."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from vpcli.config import PlaneParams
+from vpcli.core.records import FloatArray, ImageU8, PlaneFit
+
+PLANE = 255
+OBSTACLE = 0
+
+_CLASSIC_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS}
+
+
+def sample_correspondences(
+    flow: FloatArray, *, step_px: int, valid: npt.NDArray[np.bool_] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Return (points at t-1, points at t), each (N, 2) float32, on a grid of the flow."""
+    h, w = flow.shape[:2]
+    off = step_px // 2
+    ys = np.arange(off, h, step_px)
+    xs = np.arange(off, w, step_px)
+    gx, gy = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+    sub = flow[off::step_px, off::step_px][: len(ys), : len(xs)]
+    src = np.stack([gx, gy], axis=-1).reshape(-1, 2)
+    vec = sub.reshape(-1, 2)
+    keep = np.isfinite(vec).all(axis=1)
+    if valid is not None:
+        keep &= valid[off::step_px, off::step_px][: len(ys), : len(xs)].reshape(-1)
+    src = src[keep]
+    return src, src + vec[keep]
+
+
+def fit_planar_motion(
+    src: FloatArray, dst: FloatArray, params: PlaneParams, *, threshold_px: float
+) -> PlaneFit | None:
+    """Fit the plane's motion robustly; return None when no model can be estimated."""
+    minimum = 3 if params.model == "affine" else 4
+    if len(src) < max(minimum, 8):
+        return None
+    inliers: npt.NDArray[np.uint8] | None
+    if params.robust_method == "magsac":
+        usac = cv2.UsacParams()
+        usac.confidence = params.ransac_confidence
+        usac.maxIterations = params.ransac_iterations
+        usac.threshold = threshold_px
+        usac.randomGeneratorState = params.seed
+        usac.sampler = cv2.SAMPLING_UNIFORM
+        usac.score = cv2.SCORE_METHOD_MAGSAC
+        usac.loMethod = cv2.LOCAL_OPTIM_SIGMA
+        usac.final_polisher = cv2.LSQ_POLISHER
+        usac.final_polisher_iterations = 10
+        if params.model == "affine":
+            m, inliers = cv2.estimateAffine2D(src, dst, usac)
+        else:
+            m, inliers = cv2.findHomography(src, dst, usac)
+    elif params.model == "affine":
+        m, inliers = cv2.estimateAffine2D(
+            src,
+            dst,
+            method=_CLASSIC_METHODS[params.robust_method],
+            ransacReprojThreshold=threshold_px,
+            maxIters=params.ransac_iterations,
+            confidence=params.ransac_confidence,
+            refineIters=10,
+        )
+    else:
+        m, inliers = cv2.findHomography(
+            src,
+            dst,
+            _CLASSIC_METHODS[params.robust_method],
+            ransacReprojThreshold=threshold_px,
+            maxIters=params.ransac_iterations,
+            confidence=params.ransac_confidence,
+        )
+    if m is None or inliers is None or not np.all(np.isfinite(m)):
+        return None
+    matrix = np.eye(3, dtype=np.float64)
+    if m.shape == (2, 3):
+        matrix[:2] = m
+    else:
+        matrix = np.asarray(m, dtype=np.float64)
+    return PlaneFit(matrix=matrix, model=params.model, inlier_fraction=float(inliers.mean()))
+
+
+def planar_flow_at(
+    matrix: npt.NDArray[np.float64], x_px: FloatArray, y_px: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Evaluate the planar flow of a 3x3 motion at points (arrays of any equal shape)."""
+    m = matrix.astype(np.float32)
+    den = m[2, 0] * x_px + m[2, 1] * y_px + m[2, 2]
+    if m[2, 0] == 0.0 and m[2, 1] == 0.0:
+        den = np.float32(m[2, 2])  # type: ignore[assignment]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (m[0, 0] * x_px + m[0, 1] * y_px + m[0, 2]) / den - x_px
+        uy = (m[1, 0] * x_px + m[1, 1] * y_px + m[1, 2]) / den - y_px
+    return ux.astype(np.float32, copy=False), uy.astype(np.float32, copy=False)
+
+
+def dominant_plane(
+    flow: FloatArray,
+    planar_x: FloatArray,
+    planar_y: FloatArray,
+    *,
+    tolerance_px: float,
+    tolerance_rel: float,
+    clean_px: int,
+) -> ImageU8:
+    """Return d: 255 where |u - û| < tolerance_px + tolerance_rel * |û|, 0 elsewhere."""
+    dx = flow[..., 0] - planar_x
+    dy = flow[..., 1] - planar_y
+    residual2 = dx * dx + dy * dy
+    if tolerance_rel > 0.0:
+        tol = tolerance_px + tolerance_rel * np.sqrt(planar_x * planar_x + planar_y * planar_y)
+        inside = residual2 < tol * tol
+    else:
+        inside = residual2 < tolerance_px * tolerance_px
+    mask = inside.astype(np.uint8) * np.uint8(PLANE)
+    if clean_px > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * clean_px + 1, 2 * clean_px + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+    return np.asarray(mask, dtype=np.uint8)

@@ -1,0 +1,75 @@
+"""Result records of the per-frame pipeline."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float32]
+ImageU8 = npt.NDArray[np.uint8]
+
+
+class Status(str, Enum):
+    """Outcome of one analysed frame pair."""
+
+    OK = "ok"
+    NO_PLANE = "no_plane"
+    NO_MOTION = "no_motion"
+
+
+@dataclass(frozen=True)
+class MotionCommand:
+    """Control force and the motion command derived from it."""
+
+    force_x: float
+    force_y: float
+    theta_rad: float
+    translation_m: float
+    rotation_rad: float
+
+
+@dataclass(frozen=True)
+class PlaneFit:
+    """Planar motion fitted to the flow: a 3x3 matrix mapping points of t-1 to t."""
+
+    matrix: npt.NDArray[np.float64]
+    model: str
+    inlier_fraction: float
+
+
+@dataclass(frozen=True)
+class Layers:
+    """Per-frame images and vector fields, at processing resolution, for visualisation.
+
+    ``dominant_plane`` is uint8 (H, W), 255 plane / 0 obstacle. The vector fields are
+    sampled on the grid ``grid_x_px``/``grid_y_px`` (each (N,), pixel centres of the
+    processed image) and are (N, 2) float32 in pixels per frame (gradient: 1/pixel
+    of the 0..255 plane image, times the repulsive weight).
+    """
+
+    image: ImageU8
+    dominant_plane: ImageU8
+    grid_x_px: FloatArray
+    grid_y_px: FloatArray
+    flow: FloatArray
+    planar_flow: FloatArray
+    gradient: FloatArray
+    potential: FloatArray
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Everything the pipeline computed for the frame pair ending at ``frame_index``."""
+
+    frame_index: int
+    timestamp_ns: int
+    status: Status
+    plane_fraction: float
+    command: MotionCommand
+    planar_flow_px: float
+    fit: PlaneFit | None = None
+    layers: Layers | None = None
+    scale: float = 1.0
