@@ -1,0 +1,1 @@
+"""The vpcli commands, one module each; ``vpcli.cli`` registers them."""

@@ -1,0 +1,346 @@
+"""``vpcli analyze``: the whole visual-potential pipeline over a video, image folder or log."""
+
+from __future__ import annotations
+
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from vpcli import __version__
+from vpcli.commands.common import command_errors
+from vpcli.commands.outputs import RunFolder, prepare_folder, write_params, write_summary
+from vpcli.commands.progress import progress_bar, progress_enabled
+from vpcli.config import PipelineParams, load_params
+from vpcli.core.pipeline import Pipeline
+from vpcli.errors import UsageError
+from vpcli.run import RunSummary, Sink, run_analysis, sigterm_as_interrupt
+from vpcli.sources import FrameSelection, SourceOptions, open_source, select
+
+
+class FlowChoice(str, Enum):
+    """Optical flow back ends."""
+
+    dis = "dis"
+    farneback = "farneback"
+    lk = "lk"
+
+
+class PresetChoice(str, Enum):
+    """DIS presets."""
+
+    ultrafast = "ultrafast"
+    fast = "fast"
+    medium = "medium"
+
+
+class ModelChoice(str, Enum):
+    """Planar motion models."""
+
+    affine = "affine"
+    homography = "homography"
+
+
+class TimeChoice(str, Enum):
+    """Time bases of MCAP logs."""
+
+    log = "log"
+    header = "header"
+
+
+PIPE = "Pipeline (override --config)"
+SEL = "Frame selection"
+OUT = "Outputs"
+INP = "Input"
+
+
+def parse_roi(text: str | None) -> tuple[int, int, int, int] | None:
+    """Parse ``x,y,w,h`` in input pixels."""
+    if text is None:
+        return None
+    parts = text.replace(" ", "").split(",")
+    try:
+        values = tuple(int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--roi must be x,y,width,height in pixels, got {text!r}") from None
+    if len(values) != 4:
+        raise UsageError(f"--roi must be x,y,width,height in pixels, got {text!r}")
+    return values[0], values[1], values[2], values[3]
+
+
+def build_params(config: Path | None, overrides: dict[str, Any]) -> PipelineParams:
+    """Defaults, then the config file, then command-line overrides; validated."""
+    return load_params(config).with_overrides(overrides).validate()
+
+
+@command_errors
+def analyze(
+    inputs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="A video file, a folder or glob of images, or one or more MCAP files "
+            "(the parts of one split log).",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output folder [default: runs/<input name>].",
+                     rich_help_panel=OUT),
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUT)
+    ] = False,
+    layers: Annotated[
+        bool,
+        typer.Option("--layers", help="Also write the dominant plane per frame to the MCAP.",
+                     rich_help_panel=OUT),
+    ] = False,
+    rrd: Annotated[
+        bool,
+        typer.Option("--rrd/--no-rrd", help="Write the Rerun recording.", rich_help_panel=OUT),
+    ] = True,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")
+    ] = False,
+    config: Annotated[
+        Path | None, typer.Option("--config", "-c", help="TOML file of pipeline parameters.")
+    ] = None,
+    fps: Annotated[
+        float,
+        typer.Option("--fps", help="Frame rate of an image folder (for timestamps).",
+                     rich_help_panel=INP),
+    ] = 30.0,
+    topic: Annotated[
+        str | None,
+        typer.Option("--topic", help="Image topic of an MCAP log [default: the only one].",
+                     rich_help_panel=INP),
+    ] = None,
+    time_base: Annotated[
+        TimeChoice,
+        typer.Option("--time", help="MCAP time base: log time or the message header stamp.",
+                     rich_help_panel=INP),
+    ] = TimeChoice.log,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Stop at the first undecodable frame instead of skipping.",
+                     rich_help_panel=INP),
+    ] = False,
+    start: Annotated[
+        float, typer.Option("--start", help="Start at this time, seconds from the first frame.",
+                            rich_help_panel=SEL)
+    ] = 0.0,
+    end: Annotated[
+        float | None,
+        typer.Option("--end", help="Stop after this time, seconds from the first frame.",
+                     rich_help_panel=SEL),
+    ] = None,
+    every: Annotated[
+        int, typer.Option("--every", help="Analyse every N-th frame.", rich_help_panel=SEL)
+    ] = 1,
+    max_frames: Annotated[
+        int | None,
+        typer.Option("--max-frames", help="Read at most this many frames.", rich_help_panel=SEL),
+    ] = None,
+    flow: Annotated[
+        FlowChoice | None,
+        typer.Option("--flow", help="Optical flow back end [default: dis].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    dis_preset: Annotated[
+        PresetChoice | None,
+        typer.Option("--dis-preset", help="DIS preset [default: medium].", rich_help_panel=PIPE),
+    ] = None,
+    model: Annotated[
+        ModelChoice | None,
+        typer.Option("--model", help="Planar motion model [default: homography].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    tolerance: Annotated[
+        float | None,
+        typer.Option("--tolerance", help="Plane tolerance, pixels of the processed image "
+                     "[default: 0.5].", rich_help_panel=PIPE),
+    ] = None,
+    tolerance_rel: Annotated[
+        float | None,
+        typer.Option("--tolerance-rel", help="Extra tolerance relative to the planar flow "
+                     "magnitude [default: 0.1].", rich_help_panel=PIPE),
+    ] = None,
+    min_plane: Annotated[
+        float | None,
+        typer.Option("--min-plane", help="Least fraction of the image the plane must cover "
+                     "[default: 0.5].", rich_help_panel=PIPE),
+    ] = None,
+    ransac_iterations: Annotated[
+        int | None,
+        typer.Option("--ransac-iterations", help="RANSAC iterations [default: 2000].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Seed of the robust fit [default: 0].",
+                                 rich_help_panel=PIPE)
+    ] = None,
+    sigma: Annotated[
+        float | None,
+        typer.Option("--sigma", help="Gaussian sigma of the plane before the gradient, pixels "
+                     "[default: 12].", rich_help_panel=PIPE),
+    ] = None,
+    repulsive_weight: Annotated[
+        float | None,
+        typer.Option("--repulsive-weight", help="Weight of the gradient field [default: 1].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    attractive_weight: Annotated[
+        float | None,
+        typer.Option("--attractive-weight", help="Weight of the planar flow [default: 1].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    tm: Annotated[
+        float | None,
+        typer.Option("--tm", help="Tm, largest translation per frame, metres [default: 0.05].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    rm: Annotated[
+        float | None,
+        typer.Option("--rm", help="Rm, largest rotation per frame, radians [default: 0.2].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    scale: Annotated[
+        float | None,
+        typer.Option("--scale", help="Processing scale of the frames [default: 0.5].",
+                     rich_help_panel=PIPE),
+    ] = None,
+    roi: Annotated[
+        str | None,
+        typer.Option("--roi", help="Region of interest x,y,width,height in input pixels "
+                     "(cropped before scaling).", rich_help_panel=PIPE),
+    ] = None,
+) -> None:
+    """Analyse a video, image folder or MCAP log: control force, T and R for every frame."""
+    params = build_params(
+        config,
+        {
+            "flow.method": flow.value if flow else None,
+            "flow.dis_preset": dis_preset.value if dis_preset else None,
+            "plane.model": model.value if model else None,
+            "plane.tolerance_px": tolerance,
+            "plane.tolerance_rel": tolerance_rel,
+            "plane.min_fraction": min_plane,
+            "plane.ransac_iterations": ransac_iterations,
+            "plane.seed": seed,
+            "field.sigma_px": sigma,
+            "field.repulsive_weight": repulsive_weight,
+            "field.attractive_weight": attractive_weight,
+            "control.max_translation_m": tm,
+            "control.max_rotation_rad": rm,
+            "frames.scale": scale,
+            "frames.roi_px": parse_roi(roi),
+        },
+    )
+    selection = FrameSelection(start_s=start, end_s=end, every=every, max_frames=max_frames)
+    selection.validate()
+    options = SourceOptions(fps=fps, topic=topic, time_base=time_base.value, strict=strict)
+    source = open_source(inputs, options)
+    folder = RunFolder(out if out is not None else Path("runs") / source.name)
+    summary, error = analyze_into(
+        source, params, selection, folder, force=force, layers=layers, rrd=rrd, quiet=quiet,
+        command=" ".join(["vpcli", "analyze", *sys.argv[2:]]) if len(sys.argv) > 1 else "",
+    )
+    if not quiet:
+        print_summary(summary, folder, rrd=rrd)
+    if error is not None:
+        raise error
+
+
+def analyze_into(
+    source: Any,
+    params: PipelineParams,
+    selection: FrameSelection,
+    folder: RunFolder,
+    *,
+    force: bool,
+    layers: bool,
+    rrd: bool,
+    quiet: bool,
+    command: str = "",
+) -> tuple[RunSummary, BaseException | None]:
+    """Run one analysis into a run folder; return the summary and the error that stopped it."""
+    with source:
+        prepare_folder(folder, force=force)
+        from vpcli.sinks.csv_table import ControlCsvWriter
+        from vpcli.sinks.mcap_log import McapSink
+
+        header = f"vpcli {__version__} effective parameters\ninput: {source.name}"
+        if command:
+            header += f"\ncommand: {command}"
+        write_params(folder.params, params, header=header)
+        sinks: list[Sink] = [
+            ControlCsvWriter(folder.csv),
+            McapSink(
+                folder.mcap,
+                layers=layers,
+                metadata={"vpcli_version": __version__, "input": source.name,
+                          "params_toml": folder.params.read_text(encoding="utf-8")},
+            ),
+        ]
+        if rrd:
+            from vpcli.sinks.rerun_rrd import RerunSink
+
+            sinks.append(RerunSink(folder.rrd, recording_name=source.name, params=params))
+        pipeline = Pipeline(params, layers=layers or rrd)
+        total = source.estimated_frames()
+        if total is not None:
+            total = _selected_total(total, selection)
+        with sigterm_as_interrupt(), progress_bar(
+            f"analyze {source.name}", total, enabled=progress_enabled(quiet)
+        ) as advance:
+            summary, error = run_analysis(
+                select(iter(source), selection),
+                pipeline,
+                sinks,
+                stats=source.stats,
+                on_frame=lambda _f: advance(1),
+            )
+        data = summary.to_dict()
+        data["input"] = source.name
+        data["outputs"] = [p.name for p in (folder.csv, folder.mcap, folder.rrd) if p.exists()]
+        write_summary(folder.summary, data)
+    return summary, error
+
+
+def _selected_total(total: int, selection: FrameSelection) -> int:
+    """Estimate how many frames a selection keeps of ``total`` (for the progress bar)."""
+    n = max(0, (total + selection.every - 1) // selection.every)
+    if selection.max_frames is not None:
+        n = min(n, selection.max_frames)
+    return n
+
+
+def print_summary(summary: RunSummary, folder: RunFolder, *, rrd: bool) -> None:
+    """Print the short end-of-run summary."""
+    lines = [
+        f"frames read      {summary.frames_read}  ({summary.frames_per_s:.1f} frames/s)",
+        f"frames analysed  {summary.frames_analysed}  (no plane: {summary.frames_no_plane}, "
+        f"no motion: {summary.frames_no_motion})",
+    ]
+    skipped = summary.frames_undecodable + summary.stamps_out_of_order + summary.stamps_duplicate
+    if skipped:
+        lines.append(
+            f"skipped          {summary.frames_undecodable} undecodable, "
+            f"{summary.stamps_out_of_order} out of order, {summary.stamps_duplicate} duplicate"
+        )
+    lines.append(
+        f"mean command     T = {summary.mean_translation_m:+.4f} m, "
+        f"R = {summary.mean_rotation_rad:+.4f} rad per frame"
+    )
+    lines.extend(f"warning          {w}" for w in summary.warnings)
+    if summary.stopped_early:
+        lines.append(f"stopped early    {summary.stop_reason}")
+    lines.append(f"results          {folder.root}/")
+    files = [folder.csv, folder.mcap] + ([folder.rrd] if rrd else [])
+    lines.extend(f"                 {p.name}" for p in files if p.exists())
+    if rrd and folder.rrd.exists():
+        lines.append(f"open with        rerun {folder.rrd}")
+    typer.echo("\n".join(lines))

@@ -1,0 +1,55 @@
+"""``vpcli export``: an analysis MCAP back to the CSV that analyze wrote."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vpcli.commands.common import command_errors
+from vpcli.commands.outputs import MCAP_NAME, write_text_atomic
+from vpcli.errors import InputError, OutputError
+from vpcli.sinks.csv_table import HEADER, format_row
+from vpcli.sinks.mcap_log import read_control_rows
+
+
+def resolve_mcap(path: Path) -> Path:
+    """Return the analysis MCAP named by a file or a run folder."""
+    if path.is_dir():
+        candidate = path / MCAP_NAME
+        if not candidate.is_file():
+            raise InputError(f"no {MCAP_NAME} in {path}")
+        return candidate
+    if not path.exists():
+        raise InputError(f"input not found: {path}")
+    return path
+
+
+@command_errors
+def export(
+    analysis: Annotated[
+        Path,
+        typer.Argument(help="An analysis MCAP written by vpcli analyze, or its run folder.",
+                       show_default=False),
+    ],
+    output: Annotated[
+        Path | None,
+        typer.Option("--output", "-o", help="CSV file to write [default: standard output]."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing CSV.")] = False,
+) -> None:
+    """Turn an analysis MCAP into CSV, identical to the CSV analyze wrote."""
+    rows = read_control_rows(resolve_mcap(analysis))
+    try:
+        text = HEADER + "".join(format_row(r) for r in rows)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{analysis}: a /vp/control message lacks a field: {exc}") from None
+    if output is None:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    if output.exists() and not force:
+        raise OutputError(f"{output} exists; use --force to overwrite")
+    write_text_atomic(output, text)

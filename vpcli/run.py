@@ -1,0 +1,151 @@
+"""Wiring a frame source through the core pipeline into the sinks, with a run summary."""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, dataclass, field
+from types import FrameType
+from typing import Any, Protocol
+
+from vpcli.core.pipeline import Pipeline
+from vpcli.core.records import FrameResult, Status
+from vpcli.errors import Interrupted, VpcliError
+from vpcli.sources.base import Frame, SourceStats
+
+
+class Sink(Protocol):
+    """An output: a context manager with ``write(result)``, finalised on every exit."""
+
+    def __enter__(self) -> Sink:
+        """Open the output."""
+        ...
+
+    def __exit__(self, *exc: object) -> None:
+        """Finalise the output."""
+        ...
+
+    def write(self, result: FrameResult) -> None:
+        """Write one analysed frame."""
+        ...
+
+
+@dataclass
+class RunSummary:
+    """What a run did: counts, speed, and where and why it stopped early (if it did)."""
+
+    frames_read: int = 0
+    frames_analysed: int = 0
+    frames_no_plane: int = 0
+    frames_no_motion: int = 0
+    frames_undecodable: int = 0
+    stamps_out_of_order: int = 0
+    stamps_duplicate: int = 0
+    restarts: int = 0
+    mean_translation_m: float = 0.0
+    mean_rotation_rad: float = 0.0
+    first_timestamp_ns: int | None = None
+    last_timestamp_ns: int | None = None
+    elapsed_s: float = 0.0
+    frames_per_s: float = 0.0
+    stopped_early: bool = False
+    stop_reason: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the summary as JSON-ready data."""
+        return asdict(self)
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into an Interrupted error for the duration (main thread only)."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted("SIGTERM", 143)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_analysis(
+    frames: Iterable[Frame],
+    pipeline: Pipeline,
+    sinks: Sequence[Sink],
+    *,
+    stats: SourceStats | None = None,
+    on_frame: Callable[[Frame], None] | None = None,
+) -> tuple[RunSummary, BaseException | None]:
+    """Run the pipeline over the frames into the sinks; return the summary and any stop error.
+
+    The sinks are finalised before this returns, also when the source fails or the run is
+    interrupted; the caller decides what the error means for the exit code.
+    """
+    summary = RunSummary()
+    started = time.perf_counter()
+    error: BaseException | None = None
+    sum_t = 0.0
+    sum_r = 0.0
+    last_shape: tuple[int, ...] | None = None
+    with ExitStack() as stack:
+        for sink in sinks:
+            stack.enter_context(sink)
+        try:
+            for frame in frames:
+                summary.frames_read += 1
+                if summary.first_timestamp_ns is None:
+                    summary.first_timestamp_ns = frame.timestamp_ns
+                if last_shape is not None and frame.image.shape != last_shape:
+                    summary.restarts += 1
+                last_shape = frame.image.shape
+                result = pipeline.step(
+                    frame.image, frame_index=frame.index, timestamp_ns=frame.timestamp_ns
+                )
+                summary.last_timestamp_ns = frame.timestamp_ns
+                if result is not None:
+                    for sink in sinks:
+                        sink.write(result)
+                    summary.frames_analysed += 1
+                    summary.frames_no_plane += result.status is Status.NO_PLANE
+                    summary.frames_no_motion += result.status is Status.NO_MOTION
+                    sum_t += result.command.translation_m
+                    sum_r += result.command.rotation_rad
+                if on_frame is not None:
+                    on_frame(frame)
+        except KeyboardInterrupt:
+            error = Interrupted("SIGINT", 130)
+        except (VpcliError, OSError) as exc:
+            error = exc
+        if error is not None:
+            summary.stopped_early = True
+            where = (
+                f" after {summary.frames_read} frames"
+                + (
+                    f" (last at {summary.last_timestamp_ns / 1e9:.3f} s)"
+                    if summary.last_timestamp_ns is not None
+                    else ""
+                )
+            )
+            summary.stop_reason = f"{error}{where}"
+    if summary.frames_analysed:
+        summary.mean_translation_m = sum_t / summary.frames_analysed
+        summary.mean_rotation_rad = sum_r / summary.frames_analysed
+    if stats is not None:
+        summary.frames_undecodable = stats.undecodable
+        summary.stamps_out_of_order = stats.out_of_order
+        summary.stamps_duplicate = stats.duplicates
+        summary.warnings.extend(stats.warnings)
+    summary.elapsed_s = time.perf_counter() - started
+    if summary.elapsed_s > 0 and math.isfinite(summary.elapsed_s):
+        summary.frames_per_s = summary.frames_read / summary.elapsed_s
+    return summary, error

@@ -1,0 +1,1 @@
+"""Outputs: CSV, MCAP and Rerun; each a context manager that finalises its file."""

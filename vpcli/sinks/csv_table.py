@@ -1,0 +1,81 @@
+"""The control series as CSV: a header row, then one whole row per analysed frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from vpcli.core.records import FrameResult
+from vpcli.errors import OutputError
+from vpcli.sinks.control_series import COLUMNS, control_row, format_value
+from vpcli.sinks.files import part_path, publish
+
+
+def format_row(row: dict[str, Any]) -> str:
+    """Return one CSV line (no quoting needed: no value holds a comma)."""
+    return ",".join(format_value(c, row[c]) for c in COLUMNS) + "\n"
+
+
+HEADER = ",".join(COLUMNS) + "\n"
+
+
+class CsvRowWriter:
+    """Writes control rows to an open text stream."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self._stream = stream
+        stream.write(HEADER)
+
+    def write_row(self, row: dict[str, Any]) -> None:
+        """Write one row."""
+        self._stream.write(format_row(row))
+
+
+class ControlCsvWriter:
+    """Context manager writing ``analysis.csv``; the file is complete after every row."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file: IO[str] | None = None
+        self._rows: CsvRowWriter | None = None
+        self.rows = 0
+
+    def __enter__(self) -> ControlCsvWriter:
+        """Create the file under its temporary name and write the header."""
+        try:
+            self._file = part_path(self.path).open("w", encoding="utf-8", newline="")
+            self._rows = CsvRowWriter(self._file)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        return self
+
+    def write(self, result: FrameResult) -> None:
+        """Write the row of one analysed frame (flushed, so a stop loses no whole row)."""
+        assert self._rows is not None and self._file is not None
+        try:
+            self._rows.write_row(control_row(result))
+            self._file.flush()
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        self.rows += 1
+
+    def close(self) -> None:
+        """Close the file and give it its final name."""
+        if self._file is None:
+            return
+        f, self._file = self._file, None
+        try:
+            f.close()
+            publish(self.path)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Close on any exit, also on errors and interrupts."""
+        self.close()

@@ -1,0 +1,18 @@
+"""Writing files under a temporary name and moving them into place once complete."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PART_SUFFIX = ".part"
+
+
+def part_path(path: Path) -> Path:
+    """Return the temporary name a file carries while it is being written."""
+    return path.with_name(path.name + PART_SUFFIX)
+
+
+def publish(path: Path) -> None:
+    """Move a finished temporary file to its final name (atomic on one file system)."""
+    os.replace(part_path(path), path)

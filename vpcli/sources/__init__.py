@@ -1,0 +1,125 @@
+"""Frame sources: video files, image folders and globs, MCAP logs; one lookup picks one."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from vpcli.errors import InputError, UsageError
+from vpcli.sources.base import Frame, FrameSource, SourceStats
+from vpcli.sources.images import IMAGE_SUFFIXES
+
+TimeBase = Literal["log", "header"]
+
+MCAP_SUFFIXES = (".mcap",)
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """How to read an input: frame rate for image folders, topic and time base for logs."""
+
+    fps: float = 30.0
+    topic: str | None = None
+    time_base: TimeBase = "log"
+    strict: bool = False
+
+
+@dataclass(frozen=True)
+class FrameSelection:
+    """Which frames of the input to analyse: a time window, a stride and a count."""
+
+    start_s: float = 0.0
+    end_s: float | None = None
+    every: int = 1
+    max_frames: int | None = None
+
+    def validate(self) -> FrameSelection:
+        """Raise UsageError on an invalid selection; return self."""
+        if self.start_s < 0:
+            raise UsageError(f"--start must be >= 0 seconds, got {self.start_s}")
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
+        if self.every < 1:
+            raise UsageError(f"--every must be >= 1, got {self.every}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise UsageError(f"--max-frames must be >= 1, got {self.max_frames}")
+        return self
+
+
+def select(frames: Iterator[Frame], selection: FrameSelection) -> Iterator[Frame]:
+    """Yield the selected frames; times are measured from the input's first frame."""
+    first_ns: int | None = None
+    kept = 0
+    seen = 0
+    start_ns = round(selection.start_s * 1e9)
+    end_ns = None if selection.end_s is None else round(selection.end_s * 1e9)
+    for frame in frames:
+        if first_ns is None:
+            first_ns = frame.timestamp_ns
+        rel = frame.timestamp_ns - first_ns
+        if rel < start_ns:
+            continue
+        if end_ns is not None and rel > end_ns:
+            return
+        seen += 1
+        if (seen - 1) % selection.every:
+            continue
+        yield frame
+        kept += 1
+        if selection.max_frames is not None and kept >= selection.max_frames:
+            return
+
+
+def source_kind(path: Path) -> str:
+    """Return 'images', 'mcap' or 'video' for an input path (a glob counts as images)."""
+    text = str(path)
+    if any(ch in text for ch in "*?["):
+        return "images"
+    if path.is_dir():
+        return "images"
+    if path.suffix.lower() in MCAP_SUFFIXES:
+        return "mcap"
+    if path.suffix.lower() in IMAGE_SUFFIXES:
+        return "images"
+    return "video"
+
+
+def open_source(paths: Sequence[Path], options: SourceOptions) -> FrameSource:
+    """Return the frame source for one or more input paths."""
+    if not paths:
+        raise UsageError("no input given")
+    kinds = {source_kind(p) for p in paths}
+    for p in paths:
+        if source_kind(p) != "images" and not p.exists():
+            raise InputError(f"input not found: {p}")
+    if kinds == {"mcap"}:
+        from vpcli.sources.mcap_log import McapSource
+
+        return McapSource(list(paths), options)
+    if len(paths) > 1:
+        raise UsageError(
+            "several inputs can only be the files of one split MCAP log; "
+            "analyse videos and image folders one at a time"
+        )
+    path = paths[0]
+    if kinds == {"images"}:
+        from vpcli.sources.images import ImageFolderSource
+
+        return ImageFolderSource(path, fps=options.fps, strict=options.strict)
+    from vpcli.sources.video import VideoSource
+
+    return VideoSource(path, strict=options.strict)
+
+
+__all__ = [
+    "Frame",
+    "FrameSelection",
+    "FrameSource",
+    "SourceOptions",
+    "SourceStats",
+    "open_source",
+    "select",
+    "source_kind",
+]

@@ -1,0 +1,129 @@
+"""Video files of any container and codec FFmpeg decodes, read with PyAV."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import av
+import numpy as np
+
+from vpcli.errors import DecodeError, InputError
+from vpcli.sources.base import Frame, SourceStats, check_frame_size
+
+log = logging.getLogger(__name__)
+
+MAX_CONSECUTIVE_ERRORS = 50
+
+
+class VideoSource:
+    """Frames of the first video stream, gray, with their true presentation timestamps."""
+
+    def __init__(self, path: Path, *, strict: bool = False) -> None:
+        self.path = path
+        self.name = path.stem
+        self.strict = strict
+        self.stats = SourceStats()
+        self._container: Any = None
+
+    def __enter__(self) -> VideoSource:
+        """Open the container and check it holds a video stream."""
+        if not self.path.is_file():
+            raise InputError(f"input not found: {self.path}")
+        if self.path.stat().st_size == 0:
+            raise InputError(f"{self.path} is empty")
+        try:
+            self._container = av.open(str(self.path), mode="r")
+        except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
+            raise InputError(f"{self.path} is not a video FFmpeg can read: {exc}") from None
+        if not self._container.streams.video:
+            self._container.close()
+            raise InputError(f"{self.path} has no video stream")
+        stream = self._container.streams.video[0]
+        check_frame_size(stream.codec_context.width or 1, stream.codec_context.height or 1,
+                         str(self.path))
+        stream.thread_type = "AUTO"
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Close the container."""
+        if self._container is not None:
+            self._container.close()
+            self._container = None
+
+    def estimated_frames(self) -> int | None:
+        """Return the stream's frame count, from its header or duration."""
+        if self._container is None:
+            return None
+        stream = self._container.streams.video[0]
+        if stream.frames:
+            return int(stream.frames)
+        rate = stream.average_rate
+        if stream.duration and stream.time_base and rate:
+            return int(float(stream.duration * stream.time_base) * float(rate))
+        if self._container.duration and rate:
+            return int(self._container.duration / 1e6 * float(rate))
+        return None
+
+    def __iter__(self) -> Iterator[Frame]:
+        """Yield gray frames; undecodable packets are skipped and counted."""
+        if self._container is None:
+            raise RuntimeError("VideoSource used outside its context")
+        stream = self._container.streams.video[0]
+        time_base: Fraction = stream.time_base or Fraction(1, 90000)
+        rate = stream.average_rate or stream.guessed_rate or Fraction(30)
+        index = 0
+        consecutive = 0
+        last_ns: int | None = None
+        for packet in self._container.demux(stream):
+            try:
+                frames = packet.decode()
+            except (av.FFmpegError, ValueError) as exc:
+                self._undecodable(f"packet at {_packet_time(packet, time_base)}: {exc}")
+                consecutive += 1
+                if consecutive > MAX_CONSECUTIVE_ERRORS:
+                    raise InputError(
+                        f"{self.path}: more than {MAX_CONSECUTIVE_ERRORS} undecodable packets "
+                        "in a row; the file is damaged or not a video"
+                    ) from None
+                continue
+            consecutive = 0
+            for vframe in frames:
+                if vframe.pts is not None:
+                    ts_ns = round(vframe.pts * time_base * 1_000_000_000)
+                else:
+                    ts_ns = round(index / rate * 1_000_000_000)
+                if last_ns is not None and ts_ns <= last_ns:
+                    if ts_ns == last_ns:
+                        self.stats.duplicates += 1
+                    else:
+                        self.stats.out_of_order += 1
+                    index += 1
+                    continue
+                last_ns = ts_ns
+                image = vframe.to_ndarray(format="gray")
+                yield Frame(index=index, timestamp_ns=ts_ns, image=np.ascontiguousarray(image))
+                index += 1
+
+    def _undecodable(self, what: str) -> None:
+        """Count an undecodable packet, or raise in strict mode."""
+        if self.strict:
+            raise DecodeError(f"{self.path}: cannot decode {what}")
+        self.stats.undecodable += 1
+        log.debug("skipping undecodable %s", what)
+
+
+def _packet_time(packet: Any, time_base: Fraction) -> str:
+    """Return a packet's time as text for messages."""
+    if packet.pts is None:
+        return "unknown time"
+    return f"{float(packet.pts * time_base):.3f} s"
