@@ -75,6 +75,7 @@ class PlaneParams:
     min_fraction: float = 0.5
     ransac_iterations: int = 2000
     ransac_confidence: float = 0.995
+    ransac_threshold_ratio: float = 0.5
     seed: int = 0
     fit_step_px: int = 8
     clean_px: int = 2
@@ -88,6 +89,7 @@ class PlaneParams:
         _in_range("plane.min_fraction", self.min_fraction, 0.0, 1.0)
         _in_range("plane.ransac_iterations", self.ransac_iterations, 1, 1_000_000)
         _in_range("plane.ransac_confidence", self.ransac_confidence, 0.5, 1.0)
+        _in_range("plane.ransac_threshold_ratio", self.ransac_threshold_ratio, 0.05, 2.0)
         _in_range("plane.seed", self.seed, 0, 2**31 - 1)
         _in_range("plane.fit_step_px", self.fit_step_px, 1, 256)
         _in_range("plane.clean_px", self.clean_px, 0, 50)

@@ -122,8 +122,9 @@ class Pipeline:
         finite = np.isfinite(flow).all(axis=2)
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
-        threshold = p.plane.tolerance_px + p.plane.tolerance_rel * (
-            float(np.median(moved)) if len(moved) else 0.0
+        threshold = p.plane.ransac_threshold_ratio * (
+            p.plane.tolerance_px
+            + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
         )
         fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         h, w = cur.shape

@@ -1,0 +1,56 @@
+"""Synthetic ground truth for tests: textures, known plane motions, obstacle regions."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+REALDATA = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
+
+
+def texture(height: int, width: int, *, seed: int = 0, blur_px: float = 1.5) -> np.ndarray:
+    """Return a band-limited random texture, uint8, full contrast."""
+    rng = np.random.default_rng(seed)
+    noise = cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), blur_px)
+    return cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def homography_flow(
+    matrix: npt.NDArray[np.float64], height: int, width: int
+) -> npt.NDArray[np.float32]:
+    """Return the exact dense flow (H, W, 2) of a 3x3 point motion."""
+    xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    den = matrix[2, 0] * xs + matrix[2, 1] * ys + matrix[2, 2]
+    x2 = (matrix[0, 0] * xs + matrix[0, 1] * ys + matrix[0, 2]) / den
+    y2 = (matrix[1, 0] * xs + matrix[1, 1] * ys + matrix[1, 2]) / den
+    return np.stack([x2 - xs, y2 - ys], axis=-1).astype(np.float32)
+
+
+def forward_pair(
+    *,
+    width: int = 320,
+    height: int = 240,
+    shift_px: float = 3.0,
+    obstacle: tuple[slice, slice] | None = None,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two frames of a floor moving down the image (the robot driving forward).
+
+    The floor texture moves by ``shift_px`` per frame with a slight expansion; the pixels
+    of ``obstacle`` (row slice, column slice) show their own texture, fixed in the image,
+    so its flow is zero where the floor's is not.
+    """
+    tex = texture(height * 2, width * 2, seed=seed)
+    ox, oy = width // 2, height // 2
+    move = np.array([[1.01, 0, -0.01 * width / 2], [0, 1.01, shift_px - 0.01 * height / 2],
+                     [0, 0, 1]])
+    crop = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
+    a = cv2.warpPerspective(tex, crop, (width, height), flags=cv2.WARP_INVERSE_MAP)
+    b = cv2.warpPerspective(tex, crop @ np.linalg.inv(move), (width, height),
+                            flags=cv2.WARP_INVERSE_MAP)
+    if obstacle is not None:
+        patch = texture(height, width, seed=seed + 1)
+        a[obstacle] = patch[obstacle]
+        b[obstacle] = patch[obstacle]
+    return a, b
