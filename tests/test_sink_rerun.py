@@ -1,0 +1,267 @@
+"""Tests of the Rerun sink: finalised files, read-back, determinism, interrupted runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun.chunk
+
+from vpcli.config import FieldParams, PipelineParams
+from vpcli.core import FrameResult, MotionCommand, Pipeline, Status
+from vpcli.errors import OutputError
+from vpcli.sinks import rerun_rrd
+from vpcli.sinks.rerun_rrd import RerunSink
+
+FRAME_NS = 33_333_333
+START_NS = 1_000_000_000
+
+
+def textured_frames(width: int, height: int, count: int, seed: int = 0) -> Iterator[np.ndarray]:
+    """Yield gray frames of a floor texture moving down with a fixed textured box on it."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(0, 256, (height // 4 + 2, width // 4 + 2), dtype=np.uint8)
+    floor = cv2.resize(coarse, (width * 2, height * 2), interpolation=cv2.INTER_CUBIC)
+    box = cv2.resize(
+        rng.integers(0, 256, (8, 8), dtype=np.uint8),
+        (width // 4, height // 2),
+        interpolation=cv2.INTER_NEAREST,
+    )
+    for i in range(count):
+        shift = np.array([[1, 0, -width / 2], [0, 1, -height / 2 + 1.5 * i]], np.float32)
+        frame = cv2.warpAffine(floor, shift, (width, height), flags=cv2.INTER_LINEAR)
+        frame[height // 4 : height // 4 + box.shape[0], width // 8 : width // 8 + box.shape[1]] = (
+            box
+        )
+        yield frame
+
+
+def analyse(width: int, height: int, count: int) -> list[FrameResult]:
+    """Run the pipeline with layers on the synthetic sequence."""
+    pipeline = Pipeline(PipelineParams(), layers=True)
+    results = []
+    for i, frame in enumerate(textured_frames(width, height, count)):
+        result = pipeline.step(frame, frame_index=i, timestamp_ns=START_NS + i * FRAME_NS)
+        if result is not None:
+            results.append(result)
+    return results
+
+
+@pytest.fixture(scope="module")
+def results() -> list[FrameResult]:
+    """Five analysed frame pairs of a 160x120 sequence, the last one marked as failed."""
+    out = analyse(160, 120, 6)
+    assert len(out) == 5
+    assert all(r.layers is not None for r in out)
+    nan = float("nan")
+    out[-1] = dataclasses.replace(
+        out[-1], status=Status.NO_PLANE, command=MotionCommand(nan, nan, nan, nan, nan)
+    )
+    return out
+
+
+def rerun_exe() -> str:
+    """Return the rerun CLI next to the interpreter or on PATH; skip when absent."""
+    beside = Path(sys.executable).with_name("rerun")
+    if beside.exists():
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        pytest.skip("the rerun CLI is not installed")
+    return found
+
+
+def rrd(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    """Run ``rerun rrd ARGS`` and return the completed process."""
+    return subprocess.run(
+        [rerun_exe(), "rrd", *map(str, args)], capture_output=True, text=True, timeout=120
+    )
+
+
+def write(path: Path, results: list[FrameResult], **kwargs: object) -> Path:
+    """Write results to a recording and return its path."""
+    params = kwargs.pop("params", PipelineParams())
+    assert isinstance(params, PipelineParams)
+    with RerunSink(path, recording_name="test", params=params, **kwargs) as sink:  # type: ignore[arg-type]
+        for result in results:
+            sink.write(result)
+    return path
+
+
+def temporal_chunks(path: Path) -> dict[str, list[pa.RecordBatch]]:
+    """Return the record batches of the non-static chunks of a recording, by entity path."""
+    by_entity: dict[str, list[pa.RecordBatch]] = {}
+    for chunk in rerun.chunk.RrdReader(path).stream().to_chunks():
+        if not chunk.is_static:
+            by_entity.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return by_entity
+
+
+def column(batches: list[pa.RecordBatch], name: str) -> list[Any]:
+    """Return one column of those record batches that have it, as a Python list."""
+    values: list[Any] = []
+    for batch in batches:
+        if name in batch.schema.names:
+            values.extend(batch.column(name).to_pylist())
+    return values
+
+
+def test_file_is_finalised_and_verifies(tmp_path: Path, results: list[FrameResult]) -> None:
+    """The file exists under its final name, no .part remains, and it verifies."""
+    path = write(tmp_path / "analysis.rrd", results)
+    assert path.is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["analysis.rrd"]
+    proc = rrd("verify", path)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_entities_and_frames_read_back(tmp_path: Path, results: list[FrameResult]) -> None:
+    """Every per-frame entity has one row per frame on the frame and time timelines."""
+    path = write(tmp_path / "analysis.rrd", results)
+    chunks = temporal_chunks(path)
+    per_frame = [
+        rerun_rrd.ENTITY_IMAGE,
+        rerun_rrd.ENTITY_PLANE,
+        rerun_rrd.ENTITY_FORCE,
+        rerun_rrd.ENTITY_GRADIENT,
+        rerun_rrd.ENTITY_POTENTIAL,
+        rerun_rrd.ENTITY_PLANAR_FLOW,
+        rerun_rrd.ENTITY_FORCE_X,
+        rerun_rrd.ENTITY_FORCE_Y,
+        rerun_rrd.ENTITY_THETA,
+        rerun_rrd.ENTITY_TRANSLATION,
+        rerun_rrd.ENTITY_ROTATION,
+        rerun_rrd.ENTITY_PLANE_FRACTION,
+    ]
+    expected_frames = [r.frame_index for r in results]
+    for entity in per_frame:
+        batches = chunks.get("/" + entity)
+        assert batches, f"{entity} missing; found {sorted(chunks)}"
+        assert sorted(column(batches, rerun_rrd.TIMELINE_FRAME)) == expected_frames, entity
+        times = [
+            v
+            for b in batches
+            for v in b.column(rerun_rrd.TIMELINE_TIME).cast(pa.int64()).to_pylist()
+        ]
+        assert sorted(times) == [r.timestamp_ns for r in results], entity
+
+
+def test_field_origins_logged_once(tmp_path: Path, results: list[FrameResult]) -> None:
+    """Arrow origins of the fields are logged with the first frame only."""
+    path = write(tmp_path / "analysis.rrd", results)
+    batches = temporal_chunks(path)["/" + rerun_rrd.ENTITY_POTENTIAL]
+    origins = [v for v in column(batches, "Arrows2D:origins") if v is not None]
+    assert len(origins) == 1
+    first = results[0].layers
+    assert first is not None
+    assert len(origins[0]) == len(first.grid_x_px)
+
+
+def test_failed_frames_plot_zero_force(tmp_path: Path, results: list[FrameResult]) -> None:
+    """A frame whose status is not ok plots 0, never NaN, and keeps its image and plane."""
+    path = write(tmp_path / "analysis.rrd", results)
+    chunks = temporal_chunks(path)
+    last = results[-1].frame_index
+    for entity in (rerun_rrd.ENTITY_FORCE_X, rerun_rrd.ENTITY_THETA, rerun_rrd.ENTITY_ROTATION):
+        batches = chunks["/" + entity]
+        values = dict(
+            zip(
+                column(batches, rerun_rrd.TIMELINE_FRAME),
+                column(batches, "Scalars:scalars"),
+                strict=True,
+            )
+        )
+        assert all(math.isfinite(v[0]) for v in values.values())
+        assert values[last] == [0.0]
+    for entity in (rerun_rrd.ENTITY_IMAGE, rerun_rrd.ENTITY_PLANE):
+        assert last in column(chunks["/" + entity], rerun_rrd.TIMELINE_FRAME)
+
+
+def test_identical_runs_compare_equal(tmp_path: Path, results: list[FrameResult]) -> None:
+    """Two runs on the same input give recordings rerun finds equal; other data differs."""
+    a = write(tmp_path / "a.rrd", results)
+    b = write(tmp_path / "b.rrd", results)
+    proc = rrd("compare", a, b)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    c = write(tmp_path / "c.rrd", results[:-1])
+    assert rrd("compare", a, c).returncode != 0
+
+
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
+def test_interrupted_run_leaves_verified_file(
+    tmp_path: Path, results: list[FrameResult], error: type[BaseException]
+) -> None:
+    """An exception inside the with block still finalises and renames the file."""
+    path = tmp_path / "analysis.rrd"
+    with (
+        pytest.raises(error),
+        RerunSink(path, recording_name="test", params=PipelineParams()) as sink,
+    ):
+        sink.write(results[0])
+        sink.write(results[1])
+        raise error
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["analysis.rrd"]
+    proc = rrd("verify", path)
+    assert proc.returncode == 0, proc.stderr
+    frames = column(temporal_chunks(path)["/" + rerun_rrd.ENTITY_IMAGE], "frame")
+    assert sorted(frames) == [results[0].frame_index, results[1].frame_index]
+
+
+def test_close_is_idempotent_and_write_after_close_fails(
+    tmp_path: Path, results: list[FrameResult]
+) -> None:
+    """close() twice is harmless; writing to a closed sink is an OutputError."""
+    sink = RerunSink(tmp_path / "x.rrd", recording_name="test", params=PipelineParams())
+    sink.write(results[0])
+    sink.close()
+    sink.close()
+    with pytest.raises(OutputError):
+        sink.write(results[1])
+    assert rrd("verify", tmp_path / "x.rrd").returncode == 0
+
+
+def test_unwritable_path_is_output_error(tmp_path: Path) -> None:
+    """A missing folder gives OutputError naming the path."""
+    path = tmp_path / "missing" / "analysis.rrd"
+    with pytest.raises(OutputError, match=r"cannot write .*analysis\.rrd"):
+        RerunSink(path, recording_name="test", params=PipelineParams())
+
+
+def test_top_down_and_extra_entities(tmp_path: Path, results: list[FrameResult]) -> None:
+    """With top_down, the recording stream takes extra map entities at the set time."""
+    import rerun as rr
+
+    path = tmp_path / "sim.rrd"
+    with RerunSink(path, recording_name="sim", params=PipelineParams(), top_down=True) as sink:
+        for result in results[:2]:
+            sink.write(result)
+            sink.set_time(result.frame_index, result.timestamp_ns)
+            sink.recording.log("map/robot", rr.Points2D([[1.0, 2.0]]))
+    assert rrd("verify", path).returncode == 0
+    frames = column(temporal_chunks(path)["/map/robot"], "frame")
+    assert sorted(frames) == [r.frame_index for r in results[:2]]
+
+
+def test_field_arrow_scale_follows_grid_step(tmp_path: Path) -> None:
+    """The field arrows are drawn at grid_step_px / FIELD_ARROW_UNITS_PER_STEP per unit."""
+    params = dataclasses.replace(PipelineParams(), field=FieldParams(grid_step_px=24))
+    sink = RerunSink(tmp_path / "s.rrd", recording_name="s", params=params)
+    sink.close()
+    assert sink.field_scale == pytest.approx(24 / rerun_rrd.FIELD_ARROW_UNITS_PER_STEP)
+
+
+def test_bytes_per_frame_at_default_size(tmp_path: Path) -> None:
+    """A 640x480 input (processed at 320x240) stays well under 40 kB per frame."""
+    results = analyse(640, 480, 11)
+    path = write(tmp_path / "big.rrd", results)
+    assert path.stat().st_size / len(results) < 40_000

@@ -1,0 +1,354 @@
+"""Rerun sink: writes an analysis as an ``.rrd`` recording with a blueprint.
+
+The recording has two timelines, :data:`TIMELINE_FRAME` (sequence: the frame index) and
+:data:`TIMELINE_TIME` (timestamp: the frame's ``timestamp_ns`` on the input's time base),
+and the entities named by the ``ENTITY_*`` constants; ``docs/rerun.md`` describes them.
+The file is written under ``<path>.part`` and renamed to ``path`` once its footer is
+written, so a file under the final name is always complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import uuid
+from pathlib import Path
+from types import TracebackType
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+import rerun.blueprint as rrb
+
+from vpcli.config import PipelineParams, params_to_toml
+from vpcli.core.records import FloatArray, FrameResult, Layers, Status
+from vpcli.errors import OutputError
+
+APPLICATION_ID = "vpcli"
+"""Rerun application id of every vpcli recording."""
+
+TIMELINE_FRAME = "frame"
+"""Sequence timeline: ``FrameResult.frame_index``."""
+TIMELINE_TIME = "time"
+"""Timestamp timeline: ``FrameResult.timestamp_ns`` (nanoseconds, the input's time base)."""
+
+ENTITY_CAMERA = "camera"
+"""Root of the camera view: image, dominant plane and control force."""
+ENTITY_IMAGE = "camera/image"
+"""The processed gray image, JPEG-encoded."""
+ENTITY_PLANE = "camera/plane"
+"""The dominant plane as a SegmentationImage: 255 plane, 0 obstacle."""
+ENTITY_FORCE = "camera/force"
+"""The control force p̄ as one arrow from the image centre."""
+ENTITY_FIELD = "field"
+"""Root of the vector fields, sampled on the display grid."""
+ENTITY_GRADIENT = "field/gradient"
+"""Gradient field g of the smoothed plane (repulsive), Arrows2D."""
+ENTITY_POTENTIAL = "field/potential"
+"""Potential field p (g minus the planar flow on the plane), Arrows2D."""
+ENTITY_PLANAR_FLOW = "field/planar_flow"
+"""Planar flow û of the fitted plane motion, Arrows2D."""
+ENTITY_PLOTS = "plots"
+"""Root of the scalar time series."""
+ENTITY_FORCE_X = "plots/force/force_x"
+"""Control force, x component (pixels per frame; 0 when the status is not ok)."""
+ENTITY_FORCE_Y = "plots/force/force_y"
+"""Control force, y component (pixels per frame; 0 when the status is not ok)."""
+ENTITY_THETA = "plots/theta_rad"
+"""Angle of the control force from the robot's front, CCW positive (radians)."""
+ENTITY_TRANSLATION = "plots/motion/translation_m"
+"""Translation command T (unit of ``max_translation_m``)."""
+ENTITY_ROTATION = "plots/motion/rotation_rad"
+"""Rotation command R, CCW positive (radians)."""
+ENTITY_PLANE_FRACTION = "plots/plane_fraction"
+"""Fraction of the image covered by the dominant plane (0..1)."""
+ENTITY_PARAMS = "params"
+"""The pipeline parameters as a TOML text document (static)."""
+ENTITY_MAP = "map"
+"""Root the simulator logs its top-down map, robot pose and path under."""
+
+PLANE_ID = 255
+"""Class id of dominant-plane (floor) pixels."""
+OBSTACLE_ID = 0
+"""Class id of obstacle pixels."""
+
+JPEG_QUALITY = 75
+"""JPEG quality of the camera image (0..100)."""
+FIELD_ARROW_UNITS_PER_STEP = 8.0
+"""Field arrows are drawn ``grid_step_px / FIELD_ARROW_UNITS_PER_STEP`` pixels per unit."""
+FORCE_ARROW_FRACTION = 0.25
+"""A control force of 1 is drawn this fraction of the image's shorter side long."""
+ARROW_QUANTUM_PX = 1.0 / 16.0
+"""Displayed arrow vectors are rounded to this many pixels (they compress much better)."""
+
+_FLUSH_TIMEOUT_S = 60.0
+_OBSTACLE_COLOR = (230, 40, 40, 120)
+_PLANE_COLOR = (40, 210, 90, 90)
+_SERIES: tuple[tuple[str, str, tuple[int, int, int]], ...] = (
+    (ENTITY_FORCE_X, "force_x", (230, 120, 30)),
+    (ENTITY_FORCE_Y, "force_y", (40, 140, 230)),
+    (ENTITY_THETA, "theta_rad", (200, 60, 200)),
+    (ENTITY_TRANSLATION, "translation_m", (40, 180, 80)),
+    (ENTITY_ROTATION, "rotation_rad", (220, 60, 60)),
+    (ENTITY_PLANE_FRACTION, "plane_fraction", (120, 120, 120)),
+)
+
+
+class RerunSink:
+    """Writes FrameResults with their layers to an ``.rrd`` file; a context manager."""
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        recording_name: str,
+        params: PipelineParams,
+        top_down: bool = False,
+    ) -> None:
+        """Open ``<path>.part`` for writing and log the static parts and the blueprint."""
+        self.path = Path(path)
+        self.part_path = self.path.with_name(self.path.name + ".part")
+        self.params = params
+        self.top_down = top_down
+        self.field_scale = params.field.grid_step_px / FIELD_ARROW_UNITS_PER_STEP
+        self._closed = False
+        self._origins: FloatArray | None = None
+        self._shape: tuple[int, int] | None = None
+        # A recording id derived from the name and parameters: the same input gives the
+        # same file, and recordings of different analyses do not merge in the viewer.
+        recording_id = uuid.uuid5(
+            uuid.NAMESPACE_URL, f"vpcli:{recording_name}:{params_to_toml(params)}"
+        )
+        try:
+            self.part_path.unlink(missing_ok=True)
+            self._rec = rr.RecordingStream(
+                APPLICATION_ID,
+                recording_id=recording_id,
+                batcher_config=rr.ChunkBatcherConfig(
+                    flush_tick=1e6, flush_num_bytes=1 << 20, flush_num_rows=1 << 30
+                ),
+            )
+            self._rec.set_log_time_enabled(False)
+            self._rec.save(self.part_path)
+            self._rec.send_recording_name(recording_name)
+            self._rec.send_blueprint(self.blueprint(), make_active=True, make_default=True)
+            self._log_static()
+        except Exception as exc:
+            self._abandon()
+            raise OutputError(f"cannot write {self.path}: {exc}") from None
+
+    def __enter__(self) -> RerunSink:
+        """Return the open sink."""
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Finalise the file, also when the block raised."""
+        self.close()
+
+    @property
+    def recording(self) -> rr.RecordingStream:
+        """The recording stream, for extra entities (e.g. the simulator's ``map/...``)."""
+        return self._rec
+
+    def blueprint(self) -> rrb.Blueprint:
+        """Return the layout: camera and field views, time series, optionally the map."""
+        camera = rrb.Spatial2DView(name="camera", origin=ENTITY_CAMERA)
+        field = rrb.Spatial2DView(
+            name="potential field",
+            origin="/",
+            contents=[f"+ /{ENTITY_PLANE}", f"+ /{ENTITY_FIELD}/**"],
+        )
+        spatial: list[rrb.View] = [camera, field]
+        if self.top_down:
+            spatial.append(rrb.Spatial2DView(name="map", origin=ENTITY_MAP))
+        plots = [
+            rrb.TimeSeriesView(name="control force", origin="plots/force"),
+            rrb.TimeSeriesView(name="theta", contents=[f"+ /{ENTITY_THETA}"]),
+            rrb.TimeSeriesView(name="T and R", origin="plots/motion"),
+            rrb.TimeSeriesView(name="plane fraction", contents=[f"+ /{ENTITY_PLANE_FRACTION}"]),
+        ]
+        return rrb.Blueprint(
+            rrb.Vertical(
+                rrb.Horizontal(*spatial),
+                rrb.Horizontal(*plots),
+                row_shares=[3, 1],
+            ),
+            rrb.TimePanel(timeline=TIMELINE_FRAME),
+            collapse_panels=False,
+        )
+
+    def set_time(self, frame_index: int, timestamp_ns: int) -> None:
+        """Set both timelines for the data logged next."""
+        self._rec.set_time(TIMELINE_FRAME, sequence=int(frame_index))
+        self._rec.set_time(TIMELINE_TIME, timestamp=np.datetime64(int(timestamp_ns), "ns"))
+
+    def write(self, result: FrameResult) -> None:
+        """Log one frame: image, plane, fields, force arrow and the scalar series."""
+        if self._closed:
+            raise OutputError(f"cannot write {self.path}: the sink is closed")
+        layers = result.layers
+        if layers is None:
+            raise ValueError("RerunSink needs results with layers (Pipeline(layers=True))")
+        try:
+            self.set_time(result.frame_index, result.timestamp_ns)
+            self._log_images(layers)
+            self._log_fields(layers)
+            self._log_force(result, layers)
+            self._log_scalars(result)
+        except Exception as exc:
+            raise OutputError(f"cannot write {self.path}: {exc}") from None
+
+    def close(self) -> None:
+        """Flush, write the footer and rename the file into place; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            try:
+                self._rec.flush(timeout_sec=_FLUSH_TIMEOUT_S)
+            finally:
+                self._rec.disconnect()  # closes the file sink: writes the footer
+            self.part_path.replace(self.path)
+        except Exception as exc:
+            raise OutputError(f"cannot write {self.path}: {exc}") from None
+
+    def _abandon(self) -> None:
+        """Close the stream after a failed open and remove the partial file."""
+        self._closed = True
+        rec = getattr(self, "_rec", None)
+        if rec is not None:
+            with contextlib.suppress(Exception):  # best effort on an error path
+                rec.disconnect()
+        self.part_path.unlink(missing_ok=True)
+
+    def _log_static(self) -> None:
+        """Log the annotation context, draw orders, colours, series styles and parameters."""
+        rec = self._rec
+        rec.log(
+            ENTITY_PLANE,
+            rr.AnnotationContext(
+                [
+                    rr.AnnotationInfo(OBSTACLE_ID, "obstacle", _OBSTACLE_COLOR),
+                    rr.AnnotationInfo(PLANE_ID, "dominant plane (floor)", _PLANE_COLOR),
+                ]
+            ),
+            static=True,
+        )
+        rec.log(ENTITY_IMAGE, rr.EncodedImage.from_fields(draw_order=0.0), static=True)
+        rec.log(
+            ENTITY_PLANE,
+            rr.SegmentationImage.from_fields(draw_order=1.0, opacity=0.6),
+            static=True,
+        )
+        field_styles = (
+            (ENTITY_PLANAR_FLOW, (70, 160, 255), 2.0),
+            (ENTITY_GRADIENT, (255, 170, 40), 3.0),
+            (ENTITY_POTENTIAL, (255, 255, 255), 4.0),
+        )
+        for entity, color, order in field_styles:
+            rec.log(
+                entity,
+                rr.Arrows2D.from_fields(colors=[color], radii=[0.6], draw_order=order),
+                static=True,
+            )
+        rec.log(
+            ENTITY_FORCE,
+            rr.Arrows2D.from_fields(
+                colors=[(255, 230, 0)], radii=[2.5], draw_order=10.0, show_labels=True
+            ),
+            static=True,
+        )
+        for entity, name, color in _SERIES:
+            rec.log(entity, rr.SeriesLines(colors=[color], names=[name]), static=True)
+        rec.log(
+            ENTITY_PARAMS,
+            rr.TextDocument(params_to_toml(self.params), media_type="text/plain"),
+            static=True,
+        )
+
+    def _log_images(self, layers: Layers) -> None:
+        """Log the gray image as JPEG and the dominant plane as a SegmentationImage."""
+        ok, jpeg = cv2.imencode(".jpg", layers.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if not ok:
+            raise OutputError(f"cannot write {self.path}: JPEG encoding failed")
+        self._rec.log(
+            ENTITY_IMAGE,
+            rr.EncodedImage.from_fields(blob=jpeg.tobytes(), media_type="image/jpeg"),
+        )
+        self._rec.log(ENTITY_PLANE, rr.SegmentationImage(layers.dominant_plane))
+
+    def _log_fields(self, layers: Layers) -> None:
+        """Log the planar flow, gradient and potential arrows; origins only when they change."""
+        origins = np.stack([layers.grid_x_px, layers.grid_y_px], axis=1).astype(np.float32)
+        new_grid = self._origins is None or not np.array_equal(origins, self._origins)
+        for entity, vectors in (
+            (ENTITY_PLANAR_FLOW, layers.planar_flow),
+            (ENTITY_GRADIENT, layers.gradient),
+            (ENTITY_POTENTIAL, layers.potential),
+        ):
+            display = _display(vectors, self.field_scale)
+            if new_grid:
+                self._rec.log(entity, rr.Arrows2D.from_fields(vectors=display, origins=origins))
+            else:
+                self._rec.log(entity, rr.Arrows2D.from_fields(vectors=display))
+        self._origins = origins
+
+    def _log_force(self, result: FrameResult, layers: Layers) -> None:
+        """Log the control force as one arrow from the image centre, labelled with theta."""
+        h, w = layers.image.shape[:2]
+        fx, fy, theta = _force(result)
+        scale = FORCE_ARROW_FRACTION * min(h, w)
+        label = (
+            f"θ {math.degrees(theta):+.1f}°"
+            if result.status is Status.OK
+            else str(result.status.value)
+        )
+        self._rec.log(
+            ENTITY_FORCE,
+            rr.Arrows2D.from_fields(
+                origins=[(w / 2.0, h / 2.0)],
+                vectors=_display(np.array([[fx, fy]], np.float32), scale),
+                labels=[label],
+            ),
+        )
+
+    def _log_scalars(self, result: FrameResult) -> None:
+        """Log the force, theta, T, R and plane fraction series (0 when not ok)."""
+        fx, fy, theta = _force(result)
+        ok = result.status is Status.OK
+        cmd = result.command
+        values = (
+            fx,
+            fy,
+            theta,
+            _finite(cmd.translation_m) if ok else 0.0,
+            _finite(cmd.rotation_rad) if ok else 0.0,
+            _finite(result.plane_fraction),
+        )
+        for (entity, _, _), value in zip(_SERIES, values, strict=True):
+            self._rec.log(entity, rr.Scalars(value))
+
+
+def _finite(value: float) -> float:
+    """Return value, or 0.0 when it is NaN or infinite."""
+    return float(value) if math.isfinite(value) else 0.0
+
+
+def _force(result: FrameResult) -> tuple[float, float, float]:
+    """Return the plotted (force_x, force_y, theta_rad): zeros unless the status is ok."""
+    if result.status is not Status.OK:
+        return 0.0, 0.0, 0.0
+    cmd = result.command
+    return _finite(cmd.force_x), _finite(cmd.force_y), _finite(cmd.theta_rad)
+
+
+def _display(vectors: npt.NDArray[np.floating], scale: float) -> FloatArray:
+    """Return vectors times scale, NaN-free, rounded to ARROW_QUANTUM_PX, as float32."""
+    scaled = np.nan_to_num(np.asarray(vectors, np.float64) * scale, nan=0.0, posinf=0.0, neginf=0.0)
+    return (np.round(scaled / ARROW_QUANTUM_PX) * ARROW_QUANTUM_PX).astype(np.float32)
