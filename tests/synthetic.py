@@ -43,12 +43,14 @@ def forward_pair(
     """
     tex = texture(height * 2, width * 2, seed=seed)
     ox, oy = width // 2, height // 2
-    move = np.array([[1.01, 0, -0.01 * width / 2], [0, 1.01, shift_px - 0.01 * height / 2],
-                     [0, 0, 1]])
+    move = np.array(
+        [[1.01, 0, -0.01 * width / 2], [0, 1.01, shift_px - 0.01 * height / 2], [0, 0, 1]]
+    )
     crop = np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]], dtype=np.float64)
     a = cv2.warpPerspective(tex, crop, (width, height), flags=cv2.WARP_INVERSE_MAP)
-    b = cv2.warpPerspective(tex, crop @ np.linalg.inv(move), (width, height),
-                            flags=cv2.WARP_INVERSE_MAP)
+    b = cv2.warpPerspective(
+        tex, crop @ np.linalg.inv(move), (width, height), flags=cv2.WARP_INVERSE_MAP
+    )
     if obstacle is not None:
         patch = texture(height, width, seed=seed + 1)
         a[obstacle] = patch[obstacle]

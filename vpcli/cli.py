@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from vpcli import __version__
-from vpcli.commands import analyze, export
+from vpcli.commands import analyze, export, info
 
 app = typer.Typer(
     name="vpcli",
@@ -36,12 +36,14 @@ def root(
     ] = False,
 ) -> None:
     """Robot navigation by visual potential, offline."""
+    del version  # handled eagerly by its callback
     if debug:
         os.environ["VPCLI_DEBUG"] = "1"
 
 
 app.command("analyze")(analyze.analyze)
 app.command("export")(export.export)
+app.command("info")(info.info)
 
 
 def main() -> None:

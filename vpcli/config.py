@@ -297,9 +297,7 @@ def _choice(name: str, value: Any, allowed: tuple[Any, ...]) -> None:
         raise UsageError(f"{name} = {value!r} is not one of: {options}")
 
 
-def _in_range(
-    name: str, value: float, low: float, high: float, *, low_open: bool = False
-) -> None:
+def _in_range(name: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
     """Raise UsageError unless low <= value <= high (low < value when low_open)."""
     ok = (value > low if low_open else value >= low) and value <= high
     if not ok or (isinstance(value, float) and not math.isfinite(value)):

@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
-from types import FrameType
+from types import FrameType, TracebackType
 from typing import Any, Protocol
 
 from vpcli.core.pipeline import Pipeline
@@ -20,11 +20,16 @@ from vpcli.sources.base import Frame, SourceStats
 class Sink(Protocol):
     """An output: a context manager with ``write(result)``, finalised on every exit."""
 
-    def __enter__(self) -> Sink:
+    def __enter__(self) -> Any:
         """Open the output."""
         ...
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         """Finalise the output."""
         ...
 
@@ -64,7 +69,7 @@ class RunSummary:
 def sigterm_as_interrupt() -> Iterator[None]:
     """Turn SIGTERM into an Interrupted error for the duration (main thread only)."""
 
-    def handler(signum: int, frame: FrameType | None) -> None:
+    def handler(_signum: int, _frame: FrameType | None) -> None:
         raise Interrupted("SIGTERM", 143)
 
     try:
@@ -128,13 +133,10 @@ def run_analysis(
             error = exc
         if error is not None:
             summary.stopped_early = True
-            where = (
-                f" after {summary.frames_read} frames"
-                + (
-                    f" (last at {summary.last_timestamp_ns / 1e9:.3f} s)"
-                    if summary.last_timestamp_ns is not None
-                    else ""
-                )
+            where = f" after {summary.frames_read} frames" + (
+                f" (last at {summary.last_timestamp_ns / 1e9:.3f} s)"
+                if summary.last_timestamp_ns is not None
+                else ""
             )
             summary.stop_reason = f"{error}{where}"
     if summary.frames_analysed:

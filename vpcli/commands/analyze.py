@@ -51,6 +51,7 @@ class TimeChoice(str, Enum):
 
 
 PIPE = "Pipeline (override --config)"
+_D = PipelineParams()
 SEL = "Frame selection"
 OUT = "Outputs"
 INP = "Input"
@@ -87,16 +88,20 @@ def analyze(
     ],
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Output folder [default: runs/<input name>].",
-                     rich_help_panel=OUT),
+        typer.Option(
+            "--out", "-o", help="Output folder [default: runs/<input name>].", rich_help_panel=OUT
+        ),
     ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUT)
     ] = False,
     layers: Annotated[
         bool,
-        typer.Option("--layers", help="Also write the dominant plane per frame to the MCAP.",
-                     rich_help_panel=OUT),
+        typer.Option(
+            "--layers",
+            help="Also write the dominant plane per frame to the MCAP.",
+            rich_help_panel=OUT,
+        ),
     ] = False,
     rrd: Annotated[
         bool,
@@ -110,32 +115,45 @@ def analyze(
     ] = None,
     fps: Annotated[
         float,
-        typer.Option("--fps", help="Frame rate of an image folder (for timestamps).",
-                     rich_help_panel=INP),
+        typer.Option(
+            "--fps", help="Frame rate of an image folder (for timestamps).", rich_help_panel=INP
+        ),
     ] = 30.0,
     topic: Annotated[
         str | None,
-        typer.Option("--topic", help="Image topic of an MCAP log [default: the only one].",
-                     rich_help_panel=INP),
+        typer.Option(
+            "--topic",
+            help="Image topic of an MCAP log [default: the only one].",
+            rich_help_panel=INP,
+        ),
     ] = None,
     time_base: Annotated[
         TimeChoice,
-        typer.Option("--time", help="MCAP time base: log time or the message header stamp.",
-                     rich_help_panel=INP),
+        typer.Option(
+            "--time",
+            help="MCAP time base: log time or the message header stamp.",
+            rich_help_panel=INP,
+        ),
     ] = TimeChoice.log,
     strict: Annotated[
         bool,
-        typer.Option("--strict", help="Stop at the first undecodable frame instead of skipping.",
-                     rich_help_panel=INP),
+        typer.Option(
+            "--strict",
+            help="Stop at the first undecodable frame instead of skipping.",
+            rich_help_panel=INP,
+        ),
     ] = False,
     start: Annotated[
-        float, typer.Option("--start", help="Start at this time, seconds from the first frame.",
-                            rich_help_panel=SEL)
+        float,
+        typer.Option(
+            "--start", help="Start at this time, seconds from the first frame.", rich_help_panel=SEL
+        ),
     ] = 0.0,
     end: Annotated[
         float | None,
-        typer.Option("--end", help="Stop after this time, seconds from the first frame.",
-                     rich_help_panel=SEL),
+        typer.Option(
+            "--end", help="Stop after this time, seconds from the first frame.", rich_help_panel=SEL
+        ),
     ] = None,
     every: Annotated[
         int, typer.Option("--every", help="Analyse every N-th frame.", rich_help_panel=SEL)
@@ -146,76 +164,129 @@ def analyze(
     ] = None,
     flow: Annotated[
         FlowChoice | None,
-        typer.Option("--flow", help="Optical flow back end [default: dis].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--flow",
+            help=f"Optical flow back end [default: {_D.flow.method}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     dis_preset: Annotated[
         PresetChoice | None,
-        typer.Option("--dis-preset", help="DIS preset [default: medium].", rich_help_panel=PIPE),
+        typer.Option(
+            "--dis-preset",
+            help=f"DIS preset [default: {_D.flow.dis_preset}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     model: Annotated[
         ModelChoice | None,
-        typer.Option("--model", help="Planar motion model [default: homography].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--model",
+            help=f"Planar motion model [default: {_D.plane.model}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     tolerance: Annotated[
         float | None,
-        typer.Option("--tolerance", help="Plane tolerance, pixels of the processed image "
-                     "[default: 0.5].", rich_help_panel=PIPE),
+        typer.Option(
+            "--tolerance",
+            help=f"Plane tolerance, pixels of the processed image "
+            f"[default: {_D.plane.tolerance_px}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     tolerance_rel: Annotated[
         float | None,
-        typer.Option("--tolerance-rel", help="Extra tolerance relative to the planar flow "
-                     "magnitude [default: 0.1].", rich_help_panel=PIPE),
+        typer.Option(
+            "--tolerance-rel",
+            help=f"Extra tolerance relative to the planar flow magnitude "
+            f"[default: {_D.plane.tolerance_rel}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     min_plane: Annotated[
         float | None,
-        typer.Option("--min-plane", help="Least fraction of the image the plane must cover "
-                     "[default: 0.5].", rich_help_panel=PIPE),
+        typer.Option(
+            "--min-plane",
+            help=f"Least fraction of the image the plane must cover "
+            f"[default: {_D.plane.min_fraction}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     ransac_iterations: Annotated[
         int | None,
-        typer.Option("--ransac-iterations", help="RANSAC iterations [default: 2000].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--ransac-iterations",
+            help=f"RANSAC iterations [default: {_D.plane.ransac_iterations}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     seed: Annotated[
-        int | None, typer.Option("--seed", help="Seed of the robust fit [default: 0].",
-                                 rich_help_panel=PIPE)
+        int | None,
+        typer.Option(
+            "--seed",
+            help=f"Seed of the robust fit [default: {_D.plane.seed}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     sigma: Annotated[
         float | None,
-        typer.Option("--sigma", help="Gaussian sigma of the plane before the gradient, pixels "
-                     "[default: 12].", rich_help_panel=PIPE),
+        typer.Option(
+            "--sigma",
+            help=f"Gaussian sigma of the plane before the gradient, pixels "
+            f"[default: {_D.field.sigma_px}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     repulsive_weight: Annotated[
         float | None,
-        typer.Option("--repulsive-weight", help="Weight of the gradient field [default: 1].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--repulsive-weight",
+            help=f"Weight of the gradient field [default: {_D.field.repulsive_weight}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     attractive_weight: Annotated[
         float | None,
-        typer.Option("--attractive-weight", help="Weight of the planar flow [default: 1].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--attractive-weight",
+            help=f"Weight of the planar flow [default: {_D.field.attractive_weight}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     tm: Annotated[
         float | None,
-        typer.Option("--tm", help="Tm, largest translation per frame, metres [default: 0.05].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--tm",
+            help=f"Tm, largest translation per frame, metres "
+            f"[default: {_D.control.max_translation_m}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     rm: Annotated[
         float | None,
-        typer.Option("--rm", help="Rm, largest rotation per frame, radians [default: 0.2].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--rm",
+            help=f"Rm, largest rotation per frame, radians "
+            f"[default: {_D.control.max_rotation_rad}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     scale: Annotated[
         float | None,
-        typer.Option("--scale", help="Processing scale of the frames [default: 0.5].",
-                     rich_help_panel=PIPE),
+        typer.Option(
+            "--scale",
+            help=f"Processing scale of the frames [default: {_D.frames.scale}].",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
     roi: Annotated[
         str | None,
-        typer.Option("--roi", help="Region of interest x,y,width,height in input pixels "
-                     "(cropped before scaling).", rich_help_panel=PIPE),
+        typer.Option(
+            "--roi",
+            help="Region of interest x,y,width,height in input pixels (cropped before scaling).",
+            rich_help_panel=PIPE,
+        ),
     ] = None,
 ) -> None:
     """Analyse a video, image folder or MCAP log: control force, T and R for every frame."""
@@ -245,7 +316,14 @@ def analyze(
     source = open_source(inputs, options)
     folder = RunFolder(out if out is not None else Path("runs") / source.name)
     summary, error = analyze_into(
-        source, params, selection, folder, force=force, layers=layers, rrd=rrd, quiet=quiet,
+        source,
+        params,
+        selection,
+        folder,
+        force=force,
+        layers=layers,
+        rrd=rrd,
+        quiet=quiet,
         command=" ".join(["vpcli", "analyze", *sys.argv[2:]]) if len(sys.argv) > 1 else "",
     )
     if not quiet:
@@ -281,8 +359,11 @@ def analyze_into(
             McapSink(
                 folder.mcap,
                 layers=layers,
-                metadata={"vpcli_version": __version__, "input": source.name,
-                          "params_toml": folder.params.read_text(encoding="utf-8")},
+                metadata={
+                    "vpcli_version": __version__,
+                    "input": source.name,
+                    "params_toml": folder.params.read_text(encoding="utf-8"),
+                },
             ),
         ]
         if rrd:
@@ -293,9 +374,12 @@ def analyze_into(
         total = source.estimated_frames()
         if total is not None:
             total = _selected_total(total, selection)
-        with sigterm_as_interrupt(), progress_bar(
-            f"analyze {source.name}", total, enabled=progress_enabled(quiet)
-        ) as advance:
+        with (
+            sigterm_as_interrupt(),
+            progress_bar(
+                f"analyze {source.name}", total, enabled=progress_enabled(quiet)
+            ) as advance,
+        ):
             summary, error = run_analysis(
                 select(iter(source), selection),
                 pipeline,

@@ -31,8 +31,9 @@ def resolve_mcap(path: Path) -> Path:
 def export(
     analysis: Annotated[
         Path,
-        typer.Argument(help="An analysis MCAP written by vpcli analyze, or its run folder.",
-                       show_default=False),
+        typer.Argument(
+            help="An analysis MCAP written by vpcli analyze, or its run folder.", show_default=False
+        ),
     ],
     output: Annotated[
         Path | None,

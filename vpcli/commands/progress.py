@@ -38,13 +38,17 @@ def progress_enabled(quiet: bool) -> bool:
     return not quiet and sys.stderr.isatty()
 
 
+def _ignore(_n: int) -> None:
+    """Advance nothing."""
+
+
 @contextmanager
 def progress_bar(
     description: str, total: int | None, *, enabled: bool, unit: str = "frames"
 ) -> Iterator[Callable[[int], None]]:
     """Yield a function that advances the bar by n; a no-op when disabled."""
     if not enabled:
-        yield lambda n: None
+        yield _ignore
         return
     console = Console(stderr=True)
     columns = [

@@ -33,7 +33,7 @@ class DisFlow:
 
     def __call__(self, prev: ImageU8, cur: ImageU8) -> FloatArray:
         """Return the dense DIS flow."""
-        flow = self._dis.calc(prev, cur, None)
+        flow = self._dis.calc(prev, cur, None)  # type: ignore[call-overload]
         return np.asarray(flow, dtype=np.float32)
 
 

@@ -61,15 +61,14 @@ class Pipeline:
             ih, iw = gray.shape
             if x + w > iw or y + h > ih:
                 raise UsageError(
-                    f"region of interest x={x} y={y} w={w} h={h} does not fit the "
-                    f"{iw}x{ih} frame"
+                    f"region of interest x={x} y={y} w={w} h={h} does not fit the {iw}x{ih} frame"
                 )
             gray = gray[y : y + h, x : x + w]
         if fp.scale != 1.0:
             ih, iw = gray.shape
             size = (max(8, round(iw * fp.scale)), max(8, round(ih * fp.scale)))
             interp = cv2.INTER_AREA if fp.scale < 1.0 else cv2.INTER_LINEAR
-            gray = cv2.resize(gray, size, interpolation=interp)
+            gray = np.asarray(cv2.resize(gray, size, interpolation=interp), np.uint8)
         return np.ascontiguousarray(gray)
 
     def step(
@@ -119,7 +118,7 @@ class Pipeline:
         """Run the method on one processed frame pair."""
         p = self.params
         flow = self._flow(prev, cur)
-        finite = np.isfinite(flow).all(axis=2)
+        finite = np.asarray(np.isfinite(flow).all(axis=2))
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
@@ -134,7 +133,7 @@ class Pipeline:
             )
         xs, ys = self._pixel_coords((h, w))
         ux, uy = planar_flow_at(fit.matrix, xs, ys)
-        safe_flow = flow if finite.all() else np.where(finite[..., None], flow, np.inf)
+        safe_flow = flow if bool(finite.all()) else np.where(finite[..., None], flow, np.inf)
         plane = dominant_plane(
             safe_flow,
             ux,
@@ -145,9 +144,7 @@ class Pipeline:
         )
         fraction = float(np.count_nonzero(plane)) / plane.size
         on = plane > 0
-        planar_px = (
-            float(np.median(np.hypot(ux[on][::7], uy[on][::7]))) if on.any() else 0.0
-        )
+        planar_px = float(np.median(np.hypot(ux[on][::7], uy[on][::7]))) if on.any() else 0.0
         if fraction < p.plane.min_fraction:
             return self._without_plane(
                 frame_index, timestamp_ns, cur, flow, fit, plane, fraction, ux, uy, planar_px

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -41,7 +43,8 @@ def fit_planar_motion(
     minimum = 3 if params.model == "affine" else 4
     if len(src) < max(minimum, 8):
         return None
-    inliers: npt.NDArray[np.uint8] | None
+    m: Any
+    inliers: Any
     if params.robust_method == "magsac":
         usac = cv2.UsacParams()
         usac.confidence = params.ransac_confidence

@@ -42,18 +42,22 @@ def gradient_field(plane: ImageU8, *, sigma_px: float) -> GradientField:
     """
     factor = max(1, int(sigma_px // 3))
     h, w = plane.shape
-    image = plane.astype(np.float32)
+    image: np.ndarray = plane.astype(np.float32)
     if factor > 1:
         size = (max(1, w // factor), max(1, h // factor))
         image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     sigma = sigma_px / factor
     smooth = cv2.GaussianBlur(image, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     # Central differences (numpy.gradient's stencil), in per-processed-pixel units.
-    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=1, scale=0.5 / factor,
-                   borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=1, scale=0.5 / factor,
-                   borderType=cv2.BORDER_REPLICATE)
-    return GradientField(gx=gx, gy=gy, factor=factor)
+    gx = cv2.Sobel(
+        smooth, cv2.CV_32F, 1, 0, ksize=1, scale=0.5 / factor, borderType=cv2.BORDER_REPLICATE
+    )
+    gy = cv2.Sobel(
+        smooth, cv2.CV_32F, 0, 1, ksize=1, scale=0.5 / factor, borderType=cv2.BORDER_REPLICATE
+    )
+    return GradientField(
+        gx=np.asarray(gx, np.float32), gy=np.asarray(gy, np.float32), factor=factor
+    )
 
 
 def mean_planar_flow_on_plane(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 PART_SUFFIX = ".part"
@@ -15,4 +14,4 @@ def part_path(path: Path) -> Path:
 
 def publish(path: Path) -> None:
     """Move a finished temporary file to its final name (atomic on one file system)."""
-    os.replace(part_path(path), path)
+    part_path(path).replace(path)

@@ -30,10 +30,10 @@ def list_images(path: Path) -> list[Path]:
     """Return the image files of a folder, a glob or a single image, in natural name order."""
     text = str(path)
     if any(ch in text for ch in "*?["):
-        files = [Path(p) for p in glob.glob(text)]
+        files = [Path(p) for p in glob.glob(text)]  # noqa: PTH207 - patterns may span folders
         where = f"the pattern {text!r}"
     elif path.is_dir():
-        files = [p for p in path.iterdir()]
+        files = list(path.iterdir())
         where = f"the folder {path}"
     elif path.is_file():
         files = [path]
@@ -42,9 +42,7 @@ def list_images(path: Path) -> list[Path]:
         raise InputError(f"input not found: {path}")
     images = [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
     if not images:
-        raise InputError(
-            f"no images in {where} (looked for {', '.join(IMAGE_SUFFIXES)})"
-        )
+        raise InputError(f"no images in {where} (looked for {', '.join(IMAGE_SUFFIXES)})")
     return sorted(images, key=natural_key)
 
 

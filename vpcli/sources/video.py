@@ -44,8 +44,9 @@ class VideoSource:
             self._container.close()
             raise InputError(f"{self.path} has no video stream")
         stream = self._container.streams.video[0]
-        check_frame_size(stream.codec_context.width or 1, stream.codec_context.height or 1,
-                         str(self.path))
+        check_frame_size(
+            stream.codec_context.width or 1, stream.codec_context.height or 1, str(self.path)
+        )
         stream.thread_type = "AUTO"
         return self
 
