@@ -18,7 +18,7 @@ from typing import IO, Any
 
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import NonSeekingReader, SeekingReader
-from mcap.records import Channel, Header, Message, Schema
+from mcap.records import Channel, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
@@ -179,13 +179,46 @@ def _merge_span(a: int | None, b: int | None, pick: Callable[[int, int], int]) -
     return pick(a, b)
 
 
-def _topics_from_summary(summary: Summary) -> list[TopicInfo]:
-    """Per-channel topic records from a summary's channels, statistics and chunk indexes."""
+MAX_INDEX_READS = 20_000
+"""Most message-index records read for exact per-topic time spans (else chunk spans)."""
+
+
+def _chunk_spans(summary: Summary) -> dict[int, tuple[int, int]]:
+    """Per-channel time spans at chunk granularity, from the chunk indexes."""
     spans: dict[int, tuple[int, int]] = {}
     for ci in summary.chunk_indexes:
         for cid in ci.message_index_offsets:
             lo, hi = spans.get(cid, (ci.message_start_time, ci.message_end_time))
             spans[cid] = (min(lo, ci.message_start_time), max(hi, ci.message_end_time))
+    return spans
+
+
+def _index_spans(f: IO[bytes], summary: Summary) -> dict[int, tuple[int, int]] | None:
+    """Exact per-channel time spans from the message indexes, or None when unavailable."""
+    pairs = [
+        (cid, off) for ci in summary.chunk_indexes for cid, off in ci.message_index_offsets.items()
+    ]
+    if not pairs or len(pairs) > MAX_INDEX_READS:
+        return None
+    spans: dict[int, tuple[int, int]] = {}
+    try:
+        for cid, offset in pairs:
+            f.seek(offset)
+            record = next(iter(StreamReader(f, skip_magic=True).records))
+            if not isinstance(record, MessageIndex) or not record.records:
+                continue
+            times = [t for t, _ in record.records]
+            lo, hi = spans.get(cid, (min(times), max(times)))
+            spans[cid] = (min(lo, *times), max(hi, *times))
+    except _READ_ERRORS:
+        return None
+    except StopIteration:
+        return None
+    return spans
+
+
+def _topics_from_summary(summary: Summary, spans: dict[int, tuple[int, int]]) -> list[TopicInfo]:
+    """Per-channel topic records from a summary's channels and statistics."""
     stats = summary.statistics
     topics = []
     for cid, ch in sorted(summary.channels.items()):
@@ -291,8 +324,12 @@ def _damage_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"
 
 
-def inspect_file(path: Path, f: IO[bytes]) -> LogInfo:
-    """Describe one open MCAP file: from its summary when intact, else by a scan."""
+def inspect_file(path: Path, f: IO[bytes], *, exact_spans: bool = False) -> LogInfo:
+    """Describe one open MCAP file: from its summary when intact, else by a scan.
+
+    Per-topic time spans come from the chunk indexes, or with ``exact_spans`` from the
+    message indexes (a few small reads per chunk, for exact rates in ``vpcli info``).
+    """
     try:
         reader = SeekingReader(f, validate_crcs=True)
         header = reader.get_header()
@@ -302,7 +339,8 @@ def inspect_file(path: Path, f: IO[bytes]) -> LogInfo:
     if summary is None or not summary.channels:
         return _scan(path, f)
     stats = summary.statistics
-    topics = _topics_from_summary(summary)
+    spans = (_index_spans(f, summary) if exact_spans else None) or _chunk_spans(summary)
+    topics = _topics_from_summary(summary, spans)
     if stats is not None and stats.message_count:
         start: int | None = stats.message_start_time
         end: int | None = stats.message_end_time
@@ -322,10 +360,10 @@ def inspect_file(path: Path, f: IO[bytes]) -> LogInfo:
     )
 
 
-def inspect_log(paths: Sequence[Path]) -> LogInfo:
+def inspect_log(paths: Sequence[Path], *, exact_spans: bool = False) -> LogInfo:
     """Describe an MCAP file, or the files of a split log as one."""
     with ExitStack() as stack:
-        infos = [inspect_file(p, _open_mcap(p, stack)) for p in paths]
+        infos = [inspect_file(p, _open_mcap(p, stack), exact_spans=exact_spans) for p in paths]
     return merge_infos(infos)
 
 

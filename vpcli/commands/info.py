@@ -1,0 +1,225 @@
+"""``vpcli info``: what a video, image folder or MCAP log holds, as text or JSON."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from vpcli.commands.common import command_errors
+from vpcli.errors import InputError
+from vpcli.sources import source_kind
+
+
+def _iso(ns: int | None) -> str | None:
+    """Return a UTC ISO 8601 time for nanoseconds since the epoch."""
+    if ns is None:
+        return None
+    seconds, rest = divmod(ns, 1_000_000_000)
+    try:
+        stamp = datetime.fromtimestamp(seconds, tz=timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        return None
+    return stamp.strftime("%Y-%m-%dT%H:%M:%S") + f".{rest:09d}Z"
+
+
+def mcap_info(paths: list[Path]) -> dict[str, Any]:
+    """Describe an MCAP file (or a split log) as a JSON-ready dict."""
+    from vpcli.sources.mcap_log import inspect_log
+
+    info = inspect_log(paths, exact_spans=True)
+    duration = (
+        (info.end_ns - info.start_ns) / 1e9
+        if info.start_ns is not None and info.end_ns is not None
+        else None
+    )
+    return {
+        "path": [str(p) for p in paths] if len(paths) > 1 else str(paths[0]),
+        "kind": "mcap",
+        "profile": info.profile,
+        "library": info.library,
+        "start_ns": info.start_ns,
+        "end_ns": info.end_ns,
+        "start": _iso(info.start_ns),
+        "end": _iso(info.end_ns),
+        "duration_s": duration,
+        "message_count": info.message_count,
+        "indexed": info.indexed,
+        "damaged": info.damaged,
+        "topics": [
+            {
+                "topic": t.topic,
+                "schema_name": t.schema_name,
+                "schema_encoding": t.schema_encoding,
+                "message_encoding": t.message_encoding,
+                "message_count": t.message_count,
+                "rate_hz": None if t.rate_hz is None else round(t.rate_hz, 3),
+                "start_ns": t.start_ns,
+                "end_ns": t.end_ns,
+                "image": t.image,
+            }
+            for t in info.topics
+        ],
+    }
+
+
+def video_info(path: Path) -> dict[str, Any]:
+    """Describe a video file with PyAV: container, codec, size, frames, rate, duration."""
+    import av
+
+    try:
+        container = av.open(str(path), mode="r")
+    except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"{path} is not a video FFmpeg can read: {exc}") from None
+    with container:
+        if not container.streams.video:
+            raise InputError(f"{path} has no video stream")
+        stream = container.streams.video[0]
+        rate = stream.average_rate or stream.guessed_rate
+        fps = float(rate) if rate else None
+        if stream.duration is not None and stream.time_base is not None:
+            duration: float | None = float(stream.duration * stream.time_base)
+        elif container.duration is not None:
+            duration = container.duration / 1e6
+        else:
+            duration = None
+        frames = int(stream.frames or 0)
+        if frames == 0:
+            try:
+                frames = sum(1 for p in container.demux(stream) if p.size)
+            except (av.FFmpegError, ValueError):
+                frames = 0
+        return {
+            "path": str(path),
+            "kind": "video",
+            "container": container.format.name,
+            "codec": stream.codec_context.name,
+            "width": stream.codec_context.width,
+            "height": stream.codec_context.height,
+            "frame_count": frames or None,
+            "fps": None if fps is None else round(fps, 3),
+            "duration_s": None if duration is None else round(duration, 3),
+        }
+
+
+def images_info(path: Path) -> dict[str, Any]:
+    """Describe an image folder or glob: how many images and the first one's size."""
+    import cv2
+
+    from vpcli.sources.images import list_images
+
+    files = list_images(path)
+    first = cv2.imread(str(files[0]), cv2.IMREAD_UNCHANGED)
+    height, width = (None, None) if first is None else first.shape[:2]
+    return {
+        "path": str(path),
+        "kind": "images",
+        "image_count": len(files),
+        "width": width,
+        "height": height,
+    }
+
+
+def _value(v: Any, unit: str = "") -> str:
+    """Format a value for the text report; unknown values print as '?'."""
+    if v is None:
+        return "?"
+    if isinstance(v, float):
+        return f"{v:.3f}{unit}"
+    return f"{v}{unit}"
+
+
+def format_text(data: dict[str, Any]) -> str:
+    """Render an info dict as the plain-text report."""
+    path = data["path"]
+    lines = [f"file        {', '.join(path) if isinstance(path, list) else path}"]
+    if data["kind"] == "video":
+        lines += [
+            f"kind        video ({data['container']})",
+            f"codec       {data['codec']}",
+            f"resolution  {_value(data['width'])}x{_value(data['height'])}",
+            f"frames      {_value(data['frame_count'])}",
+            f"frame rate  {_value(data['fps'], ' fps')}",
+            f"duration    {_value(data['duration_s'], ' s')}",
+        ]
+        return "\n".join(lines)
+    if data["kind"] == "images":
+        lines.append(
+            f"kind        image folder: {data['image_count']} images, "
+            f"{_value(data['width'])}x{_value(data['height'])}"
+        )
+        return "\n".join(lines)
+    topics = data["topics"]
+    n_images = sum(1 for t in topics if t["image"])
+    lines += [
+        "kind        mcap",
+        f"profile     {data['profile'] or '(none)'}",
+        f"library     {data['library'] or '(none)'}",
+        f"start       {_value(data['start_ns'])} ns  {data['start'] or ''}".rstrip(),
+        f"end         {_value(data['end_ns'])} ns  {data['end'] or ''}".rstrip(),
+        f"duration    {_value(data['duration_s'], ' s')}",
+        f"messages    {_value(data['message_count'])}",
+        f"index       {'summary with chunk index' if data['indexed'] else 'none (scanned)'}",
+    ]
+    if data["damaged"]:
+        lines.append(f"damaged     {data['damaged']}")
+    lines.append(
+        f"topics      {len(topics)}, {n_images} image topic{'s' if n_images != 1 else ''} "
+        "vpcli can analyse (marked *)"
+    )
+    rows = [("", "topic", "schema", "schema enc", "msg enc", "messages", "rate Hz")]
+    for t in topics:
+        rows.append(
+            (
+                "*" if t["image"] else "",
+                t["topic"],
+                t["schema_name"] or "(no schema)",
+                t["schema_encoding"] or "-",
+                t["message_encoding"],
+                _value(t["message_count"]),
+                "-" if t["rate_hz"] is None else f"{t['rate_hz']:.2f}",
+            )
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        cells = [
+            c.ljust(w) if i < 5 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        ]
+        lines.append(("  " + "  ".join(cells)).rstrip())
+    return "\n".join(lines)
+
+
+def describe(path: Path) -> dict[str, Any]:
+    """Describe any input vpcli reads, as a JSON-ready dict."""
+    kind = source_kind(path)
+    if kind == "images":
+        return images_info(path)
+    if not path.exists():
+        raise InputError(f"input not found: {path}")
+    if kind == "mcap":
+        return mcap_info([path])
+    return video_info(path)
+
+
+@command_errors
+def info(
+    path: Annotated[
+        Path,
+        typer.Argument(
+            help="A video, an image folder or glob, or an MCAP log.", show_default=False
+        ),
+    ],
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print JSON for scripts instead of text.")
+    ] = False,
+) -> None:
+    """Show what an input holds: video stream, image folder, or MCAP topics and image topics."""
+    data = describe(path)
+    if json_output:
+        typer.echo(json.dumps(data, indent=2))
+    else:
+        typer.echo(format_text(data))
