@@ -265,3 +265,28 @@ def test_bytes_per_frame_at_default_size(tmp_path: Path) -> None:
     results = analyse(640, 480, 11)
     path = write(tmp_path / "big.rrd", results)
     assert path.stat().st_size / len(results) < 40_000
+
+
+def blueprint_views(path: Path) -> list[tuple[str, str]]:
+    """Return (view class, space origin) of every view in the recording's blueprint."""
+    reader = rerun.chunk.RrdReader(path)
+    (store,) = reader.blueprints()
+    views: list[tuple[str, str]] = []
+    for chunk in reader.stream(store=store).to_chunks():
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in batch.schema.names:
+            kinds = batch.column("ViewBlueprint:class_identifier").to_pylist()
+            origins = batch.column("ViewBlueprint:space_origin").to_pylist()
+            views.extend((k[0], o[0]) for k, o in zip(kinds, origins, strict=True))
+    return sorted(views)
+
+
+@pytest.mark.parametrize("top_down", [False, True])
+def test_blueprint_is_sent(tmp_path: Path, results: list[FrameResult], top_down: bool) -> None:
+    """The blueprint has the camera and field views, four plots, and the map when asked."""
+    path = write(tmp_path / "bp.rrd", results[:1], top_down=top_down)
+    views = blueprint_views(path)
+    assert sum(kind == "TimeSeries" for kind, _ in views) == 4
+    assert ("2D", rerun_rrd.ENTITY_CAMERA) in views
+    assert ("2D", "/") in views
+    assert (("2D", rerun_rrd.ENTITY_MAP) in views) is top_down

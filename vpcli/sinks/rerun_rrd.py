@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import uuid
 from pathlib import Path
 from types import TracebackType
 
@@ -114,17 +113,11 @@ class RerunSink:
         self.field_scale = params.field.grid_step_px / FIELD_ARROW_UNITS_PER_STEP
         self._closed = False
         self._origins: FloatArray | None = None
-        self._shape: tuple[int, int] | None = None
-        # A recording id derived from the name and parameters: the same input gives the
-        # same file, and recordings of different analyses do not merge in the viewer.
-        recording_id = uuid.uuid5(
-            uuid.NAMESPACE_URL, f"vpcli:{recording_name}:{params_to_toml(params)}"
-        )
         try:
             self.part_path.unlink(missing_ok=True)
+            # No time-based flushing: chunk boundaries then depend on the data alone.
             self._rec = rr.RecordingStream(
                 APPLICATION_ID,
-                recording_id=recording_id,
                 batcher_config=rr.ChunkBatcherConfig(
                     flush_tick=1e6, flush_num_bytes=1 << 20, flush_num_rows=1 << 30
                 ),
@@ -276,7 +269,7 @@ class RerunSink:
         """Log the gray image as JPEG and the dominant plane as a SegmentationImage."""
         ok, jpeg = cv2.imencode(".jpg", layers.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         if not ok:
-            raise OutputError(f"cannot write {self.path}: JPEG encoding failed")
+            raise ValueError("JPEG encoding failed")
         self._rec.log(
             ENTITY_IMAGE,
             rr.EncodedImage.from_fields(blob=jpeg.tobytes(), media_type="image/jpeg"),
@@ -285,7 +278,8 @@ class RerunSink:
 
     def _log_fields(self, layers: Layers) -> None:
         """Log the planar flow, gradient and potential arrows; origins only when they change."""
-        origins = np.stack([layers.grid_x_px, layers.grid_y_px], axis=1).astype(np.float32)
+        # Pixel (i, j) covers [i, i+1) x [j, j+1) in rerun's image space: add 0.5 for its centre.
+        origins = np.stack([layers.grid_x_px, layers.grid_y_px], axis=1).astype(np.float32) + 0.5
         new_grid = self._origins is None or not np.array_equal(origins, self._origins)
         for entity, vectors in (
             (ENTITY_PLANAR_FLOW, layers.planar_flow),
