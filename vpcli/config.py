@@ -73,7 +73,7 @@ class PlaneParams:
     tolerance_px: float = 0.5
     tolerance_rel: float = 0.1
     min_fraction: float = 0.5
-    ransac_iterations: int = 2000
+    ransac_iterations: int = 500
     ransac_confidence: float = 0.995
     ransac_threshold_ratio: float = 0.5
     seed: int = 0
