@@ -399,8 +399,8 @@ def choose_topic(info: LogInfo, topic: str | None) -> TopicInfo:
         if not images:
             others = "; ".join(t.describe() for t in info.topics) or "none"
             raise InputError(
-                f"no image topic in {info.name} (vpcli reads {', '.join(SUPPORTED_TYPES)}); "
-                f"topics: {others}"
+                f"no image topic in {info.name}; topics: {others} "
+                f"(vpcli reads {', '.join(SUPPORTED_TYPES)})"
             )
         raise UsageError(
             f"{info.name} has {len(images)} image topics; choose one with --topic: {listing}"
