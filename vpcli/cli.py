@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from vpcli import __version__
-from vpcli.commands import analyze, export, info
+from vpcli.commands import analyze, export, info, simulate
 
 app = typer.Typer(
     name="vpcli",
@@ -44,6 +44,7 @@ def root(
 app.command("analyze")(analyze.analyze)
 app.command("export")(export.export)
 app.command("info")(info.info)
+app.command("simulate")(simulate.simulate)
 
 
 def main() -> None:

@@ -1,0 +1,331 @@
+"""``vpcli simulate``: the paper's closed-loop experiments in synthetic environment maps."""
+
+from __future__ import annotations
+
+import math
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from vpcli.commands.common import command_errors
+from vpcli.commands.progress import progress_bar, progress_enabled
+from vpcli.config import load_params
+from vpcli.errors import UsageError
+from vpcli.sim.loop import SimParams, sim_pipeline_params
+from vpcli.sim.maps import load_map
+from vpcli.sim.session import SessionOptions, prepare, run_session
+from vpcli.sim.trials import TrialResult
+
+MAP = "Map and start (override the sidecar)"
+CAM = "Camera (override the sidecar)"
+ROBOT = "Robot and loop"
+ERR = "Errors and trials"
+OUT = "Outputs"
+
+
+class FallbackChoice(str, Enum):
+    """What the robot does when the pipeline gives no command."""
+
+    keep = "keep"
+    rotate = "rotate"
+
+
+def parse_resolution(text: str | None) -> tuple[int, int] | None:
+    """Parse ``WIDTHxHEIGHT``."""
+    if text is None:
+        return None
+    parts = text.lower().replace(" ", "").split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--resolution must be WIDTHxHEIGHT, e.g. 320x240, got {text!r}") from None
+    return w, h
+
+
+@command_errors
+def simulate(
+    map_path: Annotated[
+        Path,
+        typer.Argument(
+            metavar="MAP",
+            help="Environment map image (dark = obstacle, light = floor) with a TOML sidecar "
+            "<map>.toml beside it.",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Output folder [default: runs/sim-<map name>].", rich_help_panel=OUT
+        ),
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUT)
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")
+    ] = False,
+    rrd: Annotated[
+        bool,
+        typer.Option("--rrd/--no-rrd", help="Write the Rerun recording.", rich_help_panel=OUT),
+    ] = True,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            "-c",
+            help="TOML file of pipeline parameters (over the simulator's defaults).",
+        ),
+    ] = None,
+    steps: Annotated[
+        int, typer.Option("--steps", help="Steps (frames) per trial.", rich_help_panel=ROBOT)
+    ] = 500,
+    dt: Annotated[
+        float,
+        typer.Option(
+            "--dt", help="Seconds per step (video frame interval).", rich_help_panel=ROBOT
+        ),
+    ] = 0.1,
+    robot_radius: Annotated[
+        float, typer.Option("--robot-radius", help="Robot radius in metres.", rich_help_panel=ROBOT)
+    ] = 0.2,
+    max_translation: Annotated[
+        float | None,
+        typer.Option(
+            "--max-translation",
+            help="Tm, metres per step [default: 0.05].",
+            rich_help_panel=ROBOT,
+            show_default=False,
+        ),
+    ] = None,
+    max_rotation: Annotated[
+        float | None,
+        typer.Option(
+            "--max-rotation",
+            help="Rm, radians per step [default: 0.025].",
+            rich_help_panel=ROBOT,
+            show_default=False,
+        ),
+    ] = None,
+    fallback: Annotated[
+        FallbackChoice,
+        typer.Option(
+            "--fallback",
+            help="Without a command (no plane / no motion): keep the "
+            "last command, or rotate in place.",
+            rich_help_panel=ROBOT,
+        ),
+    ] = FallbackChoice.keep,
+    allow_reverse: Annotated[
+        bool,
+        typer.Option(
+            "--allow-reverse",
+            help="Execute T < 0 (the camera cannot see behind; off: T is clipped at 0).",
+            rich_help_panel=ROBOT,
+        ),
+    ] = False,
+    motion_error: Annotated[
+        float,
+        typer.Option(
+            "--motion-error",
+            help="Relative error e: T and R are each multiplied by 1 + U(-e, e) every step.",
+            rich_help_panel=ERR,
+        ),
+    ] = 0.0,
+    plane_error: Annotated[
+        float,
+        typer.Option(
+            "--plane-error",
+            help="Fraction of the detected plane's pixels flipped at random before the potential.",
+            rich_help_panel=ERR,
+        ),
+    ] = 0.0,
+    trials: Annotated[
+        int, typer.Option("--trials", help="Number of seeded trials.", rich_help_panel=ERR)
+    ] = 1,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed.", rich_help_panel=ERR)] = 0,
+    start_jitter: Annotated[
+        float,
+        typer.Option(
+            "--start-jitter",
+            help="Random start offset per trial, up to this many metres in x and y.",
+            rich_help_panel=ERR,
+        ),
+    ] = 0.0,
+    heading_jitter_deg: Annotated[
+        float,
+        typer.Option(
+            "--heading-jitter-deg",
+            help="Random start heading offset per trial, up to this many degrees.",
+            rich_help_panel=ERR,
+        ),
+    ] = 0.0,
+    metres_per_pixel: Annotated[
+        float | None,
+        typer.Option(
+            "--metres-per-pixel", help="Map scale.", rich_help_panel=MAP, show_default=False
+        ),
+    ] = None,
+    start_x: Annotated[
+        float | None,
+        typer.Option(
+            "--start-x",
+            help="Start x in metres (from the map's left edge).",
+            rich_help_panel=MAP,
+            show_default=False,
+        ),
+    ] = None,
+    start_y: Annotated[
+        float | None,
+        typer.Option(
+            "--start-y",
+            help="Start y in metres (up from the map's bottom edge).",
+            rich_help_panel=MAP,
+            show_default=False,
+        ),
+    ] = None,
+    start_heading_deg: Annotated[
+        float | None,
+        typer.Option(
+            "--start-heading-deg",
+            help="Start heading, degrees CCW from +x (right).",
+            rich_help_panel=MAP,
+            show_default=False,
+        ),
+    ] = None,
+    camera_height: Annotated[
+        float | None,
+        typer.Option(
+            "--camera-height",
+            help="Camera height in metres [default: 0.4].",
+            rich_help_panel=CAM,
+            show_default=False,
+        ),
+    ] = None,
+    camera_pitch_deg: Annotated[
+        float | None,
+        typer.Option(
+            "--camera-pitch-deg",
+            help="Downward pitch in degrees [default: 28].",
+            rich_help_panel=CAM,
+            show_default=False,
+        ),
+    ] = None,
+    focal_px: Annotated[
+        float | None,
+        typer.Option(
+            "--focal-px",
+            help="Focal length in pixels [default: 300].",
+            rich_help_panel=CAM,
+            show_default=False,
+        ),
+    ] = None,
+    resolution: Annotated[
+        str | None,
+        typer.Option(
+            "--resolution",
+            help="Image size WIDTHxHEIGHT [default: 320x240].",
+            rich_help_panel=CAM,
+            show_default=False,
+        ),
+    ] = None,
+) -> None:
+    """Run the visual-potential controller in closed loop in a synthetic map (paper §4.2)."""
+    size = parse_resolution(resolution)
+    overrides: dict[str, Any] = {
+        "metres_per_pixel": metres_per_pixel,
+        "start.x_m": start_x,
+        "start.y_m": start_y,
+        "start.heading_deg": start_heading_deg,
+        "camera.height_m": camera_height,
+        "camera.pitch_deg": camera_pitch_deg,
+        "camera.focal_px": focal_px,
+        "camera.width_px": None if size is None else size[0],
+        "camera.height_px": None if size is None else size[1],
+    }
+    env = load_map(map_path, overrides=overrides)
+    params = (
+        load_params(config, base=sim_pipeline_params())
+        .with_overrides(
+            {"control.max_translation_m": max_translation, "control.max_rotation_rad": max_rotation}
+        )
+        .validate()
+    )
+    sim = SimParams(
+        steps=steps,
+        dt_s=dt,
+        robot_radius_m=robot_radius,
+        motion_error=motion_error,
+        plane_error=plane_error,
+        start_translation_m=params.control.max_translation_m,
+        fallback=fallback.value,  # type: ignore[arg-type]
+        allow_reverse=allow_reverse,
+    ).validate()
+    if not (1 <= trials <= 100_000):
+        raise UsageError(f"--trials = {trials} is out of range: must be in [1, 100000]")
+    if seed < 0:
+        raise UsageError(f"--seed = {seed} must be >= 0")
+    if start_jitter < 0 or heading_jitter_deg < 0:
+        raise UsageError("--start-jitter and --heading-jitter-deg must be >= 0")
+    options = SessionOptions(
+        trials=trials,
+        seed=seed,
+        start_jitter_m=start_jitter,
+        heading_jitter_rad=math.radians(heading_jitter_deg),
+        rrd=rrd,
+    )
+    folder = out if out is not None else Path("runs") / f"sim-{map_path.stem}"
+    prepare(folder, force=force)
+    with progress_bar(
+        f"simulate {map_path.name}",
+        steps * trials,
+        enabled=progress_enabled(quiet),
+        unit="steps",
+    ) as advance:
+        results, summary = run_session(env, sim, params, folder, options, advance=advance)
+    if not quiet:
+        _print_results(results, summary, folder)
+
+
+def _print_results(results: list[TrialResult], summary: dict[str, Any], folder: Path) -> None:
+    """Print one line per trial (with several) and the summary table on stdout."""
+    console = Console(file=sys.stdout, highlight=False, soft_wrap=True)
+    if len(results) > 1:
+        lines = Table(title="trials", show_edge=False)
+        for name in (
+            "trial",
+            "collided",
+            "steps",
+            "distance m",
+            "min clearance m",
+            "mean speed m/s",
+        ):
+            lines.add_column(name, justify="right")
+        for r in results:
+            lines.add_row(
+                str(r.trial),
+                "yes" if r.collided else "no",
+                str(r.steps),
+                f"{r.distance_m:.2f}",
+                f"{r.min_clearance_m:.3f}",
+                f"{r.mean_speed_m_s:.3f}",
+            )
+        console.print(lines)
+    table = Table(title=f"simulate {summary['map']}", show_header=False, show_edge=False)
+    table.add_column("key")
+    table.add_column("value", justify="right")
+    table.add_row("trials", str(summary["trials"]))
+    table.add_row(
+        "collision-free",
+        f"{summary['collision_free']} ({100 * summary['collision_free_rate']:.0f} %)",
+    )
+    table.add_row("mean distance", f"{summary['mean_distance_m']:.2f} m")
+    table.add_row("min clearance", f"{summary['min_clearance_m']:.3f} m")
+    table.add_row("mean speed", f"{summary['mean_speed_m_s']:.3f} m/s")
+    table.add_row("results", str(folder))
+    console.print(table)

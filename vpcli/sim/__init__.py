@@ -1,0 +1,1 @@
+"""The closed-loop simulator: maps, camera rendering, robot motion, trials."""

@@ -1,0 +1,239 @@
+"""The closed loop: render the camera at the pose, run the core pipeline, move the robot.
+
+Each step k: render frame k at pose k; ``Pipeline.step`` on it gives the command of the
+pair (k-1, k); the robot policy turns it into (T, R); the motion error perturbs them; the
+robot moves to pose k+1 unless the move touches an obstacle, which ends the run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from vpcli.config import PipelineParams
+from vpcli.core.pipeline import Pipeline, PlaneHook
+from vpcli.core.records import FrameResult, ImageU8, Status
+from vpcli.errors import UsageError
+from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
+from vpcli.sim.render import Frame, Renderer
+from vpcli.sim.robot import first_contact, move
+
+Fallback = Literal["keep", "rotate"]
+FALLBACKS: tuple[str, ...] = ("keep", "rotate")
+
+SIM_OVERRIDES: dict[str, object] = {
+    "control.max_translation_m": 0.05,
+    "control.max_rotation_rad": 0.025,
+    "field.repulsive_weight": 8.0,
+    "plane.tolerance_px": 0.3,
+    "plane.tolerance_rel": 0.05,
+    "frames.scale": 0.5,
+}
+"""The simulator's own pipeline defaults over the analyze defaults (see docs/simulate.md)."""
+
+
+def sim_pipeline_params(base: PipelineParams | None = None) -> PipelineParams:
+    """Return the pipeline parameters the simulator uses by default."""
+    return (base or PipelineParams()).with_overrides(SIM_OVERRIDES)
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Settings of one closed-loop run (the controller's own are in PipelineParams)."""
+
+    steps: int = 500
+    dt_s: float = 0.1
+    robot_radius_m: float = 0.2
+    motion_error: float = 0.0
+    plane_error: float = 0.0
+    start_translation_m: float = 0.05
+    fallback: Fallback = "keep"
+    allow_reverse: bool = False
+
+    def validate(self) -> SimParams:
+        """Raise UsageError on an out-of-range value; return self."""
+        checks = (
+            ("steps", self.steps, 1, 10_000_000),
+            ("dt", self.dt_s, 1e-4, 100.0),
+            ("robot radius", self.robot_radius_m, 0.0, 100.0),
+            ("motion error", self.motion_error, 0.0, 1.0),
+            ("plane error", self.plane_error, 0.0, 1.0),
+            ("start translation", self.start_translation_m, 0.0, 10.0),
+        )
+        for name, value, low, high in checks:
+            if not (low <= value <= high) or not math.isfinite(value):
+                raise UsageError(f"{name} = {value!r} is out of range: must be in [{low}, {high}]")
+        if self.fallback not in FALLBACKS:
+            raise UsageError(f"fallback {self.fallback!r} is not one of: {', '.join(FALLBACKS)}")
+        return self
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One step of a run: the pose at frame ``step`` and the motion executed from it."""
+
+    step: int
+    time_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    translation_m: float
+    rotation_rad: float
+    theta_rad: float
+    clearance_m: float
+    collided: bool
+    status: str
+
+
+@dataclass(frozen=True)
+class SimStep:
+    """What one step produced: the record, the rendered frame and the pipeline's result."""
+
+    record: StepRecord
+    frame: Frame | None
+    result: FrameResult | None
+
+
+def frame_timestamp_ns(frame_index: int, dt_s: float) -> int:
+    """Return the timestamp of frame ``frame_index``: index times dt in whole nanoseconds."""
+    return frame_index * round(dt_s * 1e9)
+
+
+def plane_corruptor(fraction: float, rng: np.random.Generator) -> PlaneHook:
+    """Return a plane hook that flips a random ``fraction`` of the plane image's pixels.
+
+    Each pixel is flipped (255 <-> 0) independently with probability ``fraction``.
+    """
+
+    def hook(plane: ImageU8) -> ImageU8:
+        flip = rng.random(plane.shape) < fraction
+        out: ImageU8 = plane.copy()
+        out[flip] = 255 - out[flip]
+        return out
+
+    return hook
+
+
+def perturb(value: float, error: float, rng: np.random.Generator) -> float:
+    """Return value * (1 + U(-error, error)); the draw happens even when error is 0."""
+    return value * (1.0 + error * (2.0 * float(rng.random()) - 1.0))
+
+
+def run(
+    env: EnvMap,
+    sim: SimParams,
+    pipeline_params: PipelineParams,
+    *,
+    rng: np.random.Generator,
+    start: Pose | None = None,
+    renderer: Renderer | None = None,
+    clearance: Clearance | None = None,
+    layers: bool = False,
+) -> Iterator[SimStep]:
+    """Run one closed-loop trial; yield each step as it happens (the last may be a collision).
+
+    Random draws: ``rng`` is split into a motion-error stream and a plane-error stream, so a
+    seed fixes both. The yielded ``frame`` of the collision record is None.
+    """
+    sim.validate()
+    params = pipeline_params.validate()
+    renderer = renderer or Renderer(env)
+    clearance = clearance or clearance_map(env)
+    pipeline = Pipeline(params, layers=layers)
+    motion_rng, plane_rng = rng.spawn(2)
+    hook = plane_corruptor(sim.plane_error, plane_rng) if sim.plane_error > 0 else None
+    pose = start or env.start
+    last_t, last_r, last_theta = sim.start_translation_m, 0.0, 0.0
+    rm = params.control.max_rotation_rad
+    for k in range(sim.steps):
+        frame = renderer.render(pose)
+        result = pipeline.step(
+            frame.image,
+            frame_index=k,
+            timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
+            plane_hook=hook,
+        )
+        if result is None:
+            status = "start"
+            t_cmd, r_cmd, theta = sim.start_translation_m, 0.0, 0.0
+        elif result.status is Status.OK:
+            status = result.status.value
+            cmd = result.command
+            t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
+        else:
+            status = result.status.value
+            if sim.fallback == "rotate":
+                t_cmd, r_cmd, theta = 0.0, math.copysign(rm, last_r or 1.0), last_theta
+            else:
+                t_cmd, r_cmd, theta = last_t, last_r, last_theta
+        if not sim.allow_reverse:
+            t_cmd = max(t_cmd, 0.0)
+        last_t, last_r, last_theta = t_cmd, r_cmd, theta
+        t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
+        r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
+        here = clearance.at(pose.x_m, pose.y_m)
+        record = StepRecord(
+            step=k,
+            time_s=k * sim.dt_s,
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            heading_rad=pose.heading_rad,
+            translation_m=t_exec,
+            rotation_rad=r_exec,
+            theta_rad=theta,
+            clearance_m=here,
+            collided=False,
+            status=status,
+        )
+        yield SimStep(record=record, frame=frame, result=result)
+        nxt = move(pose, t_exec, r_exec)
+        contact = first_contact(pose, nxt, clearance, radius_m=sim.robot_radius_m)
+        if contact is not None:
+            yield SimStep(
+                record=StepRecord(
+                    step=k + 1,
+                    time_s=(k + 1) * sim.dt_s,
+                    x_m=contact.x_m,
+                    y_m=contact.y_m,
+                    heading_rad=contact.heading_rad,
+                    translation_m=0.0,
+                    rotation_rad=0.0,
+                    theta_rad=0.0,
+                    clearance_m=clearance.at(contact.x_m, contact.y_m),
+                    collided=True,
+                    status="collision",
+                ),
+                frame=None,
+                result=None,
+            )
+            return
+        pose = nxt
+
+
+def run_records(
+    env: EnvMap,
+    sim: SimParams,
+    pipeline_params: PipelineParams,
+    *,
+    rng: np.random.Generator,
+    start: Pose | None = None,
+    renderer: Renderer | None = None,
+    clearance: Clearance | None = None,
+) -> list[StepRecord]:
+    """Run one trial and return only its records."""
+    return [
+        s.record
+        for s in run(
+            env,
+            sim,
+            pipeline_params,
+            rng=rng,
+            start=start,
+            renderer=renderer,
+            clearance=clearance,
+        )
+    ]

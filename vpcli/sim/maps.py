@@ -1,0 +1,263 @@
+"""Environment maps: an image (dark = obstacle, light = floor) plus a TOML sidecar.
+
+World frame: x to the right of the map image, y up (towards the image's top row), origin
+at the map's bottom-left corner, metres; headings counter-clockwise from +x (REP 103).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from vpcli.errors import InputError, UsageError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+BoolArray = npt.NDArray[np.bool_]
+FloatArray = npt.NDArray[np.float32]
+
+OBSTACLE_BELOW = 128
+"""Pixels darker than this (0..255 gray) are obstacles."""
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A robot pose in the world frame."""
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """A pinhole camera on the robot: mounting, intrinsics and resolution."""
+
+    height_m: float = 0.4
+    pitch_deg: float = 28.0
+    focal_px: float = 300.0
+    width_px: int = 320
+    height_px: int = 240
+    forward_offset_m: float = 0.0
+
+    def validate(self) -> CameraParams:
+        """Raise UsageError on an out-of-range value; return self."""
+        _check("camera.height_m", self.height_m, 0.02, 5.0)
+        _check("camera.pitch_deg", self.pitch_deg, -30.0, 89.0)
+        _check("camera.focal_px", self.focal_px, 10.0, 10000.0)
+        _check("camera.width_px", self.width_px, 16, 4096)
+        _check("camera.height_px", self.height_px, 16, 4096)
+        _check("camera.forward_offset_m", self.forward_offset_m, -2.0, 2.0)
+        return self
+
+
+@dataclass(frozen=True)
+class EnvMap:
+    """An environment map: occupancy, scale, start pose, camera and rendering settings."""
+
+    name: str
+    occupied: BoolArray
+    metres_per_pixel: float
+    start: Pose
+    camera: CameraParams
+    obstacle_height_m: float = 1.0
+    texture_seed: int = 0
+
+    @property
+    def width_m(self) -> float:
+        """Width of the map in metres."""
+        return float(self.occupied.shape[1] * self.metres_per_pixel)
+
+    @property
+    def height_m(self) -> float:
+        """Height (y extent) of the map in metres."""
+        return float(self.occupied.shape[0] * self.metres_per_pixel)
+
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """Return the (row, column) of the map pixel holding a world point."""
+        col = math.floor(x_m / self.metres_per_pixel)
+        row = self.occupied.shape[0] - 1 - math.floor(y_m / self.metres_per_pixel)
+        return row, col
+
+    def to_pixel(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """Return continuous map-image coordinates (column, row) of a world point."""
+        return x_m / self.metres_per_pixel, self.occupied.shape[0] - y_m / self.metres_per_pixel
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """Distance from every map pixel centre to the nearest obstacle or border, metres."""
+
+    distance_m: FloatArray
+    metres_per_pixel: float
+
+    def at(self, x_m: float, y_m: float) -> float:
+        """Return the clearance at a world point (bilinear; 0 outside the map)."""
+        h, w = self.distance_m.shape
+        c = x_m / self.metres_per_pixel - 0.5
+        r = h - y_m / self.metres_per_pixel - 0.5
+        if not (-0.5 <= c <= w - 0.5 and -0.5 <= r <= h - 0.5):
+            return 0.0
+        c0 = min(max(math.floor(c), 0), w - 2)
+        r0 = min(max(math.floor(r), 0), h - 2)
+        fc = min(max(c - c0, 0.0), 1.0)
+        fr = min(max(r - r0, 0.0), 1.0)
+        d = self.distance_m
+        top = d[r0, c0] * (1 - fc) + d[r0, c0 + 1] * fc
+        bottom = d[r0 + 1, c0] * (1 - fc) + d[r0 + 1, c0 + 1] * fc
+        return float(top * (1 - fr) + bottom * fr)
+
+
+def clearance_map(env: EnvMap) -> Clearance:
+    """Return the distance transform of the free space (map border counts as obstacle)."""
+    free = (~env.occupied).astype(np.uint8)
+    padded = np.pad(free, 1, constant_values=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    # distanceTransform measures to the nearest obstacle pixel centre; the obstacle's edge
+    # is half a pixel nearer.
+    dist_m = np.maximum(dist - 0.5, 0.0) * env.metres_per_pixel
+    return Clearance(distance_m=dist_m.astype(np.float32), metres_per_pixel=env.metres_per_pixel)
+
+
+def load_map(
+    path: Path, *, overrides: Mapping[str, Any] | None = None, sidecar: Path | None = None
+) -> EnvMap:
+    """Load a map image and its TOML sidecar (``<stem>.toml`` beside it), then overrides.
+
+    Overrides are ``{"metres_per_pixel": .., "start.x_m": .., "camera.pitch_deg": ..}``;
+    None values are skipped.
+    """
+    if not path.is_file():
+        raise InputError(f"map not found: {path}")
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise InputError(f"cannot read map image {path} (expected PNG or another image)")
+    if image.shape[0] < 8 or image.shape[1] < 8:
+        raise InputError(f"map {path} is too small: {image.shape[1]}x{image.shape[0]} pixels")
+    side = sidecar if sidecar is not None else path.with_suffix(".toml")
+    data: dict[str, Any] = {}
+    if side.is_file():
+        try:
+            data = tomllib.loads(side.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read map sidecar {side}: {exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise UsageError(f"invalid TOML in map sidecar {side}: {exc}") from None
+    elif sidecar is not None:
+        raise InputError(f"map sidecar not found: {side}")
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        table, _, key = dotted.rpartition(".")
+        target = data.setdefault(table, {}) if table else data
+        if not isinstance(target, dict):
+            raise UsageError(f"map sidecar {side}: [{table}] must be a table")
+        target[key] = value
+    return map_from_mapping(data, occupied=image < OBSTACLE_BELOW, name=path.stem, origin=str(side))
+
+
+def map_from_mapping(
+    data: Mapping[str, Any], *, occupied: BoolArray, name: str, origin: str = "map"
+) -> EnvMap:
+    """Build a map from sidecar data and an occupancy grid; validate it."""
+    known = {"metres_per_pixel", "start", "camera", "obstacle_height_m", "texture_seed"}
+    unknown = set(data) - known
+    if unknown:
+        raise UsageError(f"{origin}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+    if "metres_per_pixel" not in data:
+        raise UsageError(
+            f"{origin}: metres_per_pixel is not set (give it in the sidecar or an option)"
+        )
+    mpp = _number(origin, "metres_per_pixel", data["metres_per_pixel"])
+    _check(f"{origin}: metres_per_pixel", mpp, 1e-4, 10.0)
+    start_t = _table(origin, data, "start")
+    start_keys = {"x_m", "y_m", "heading_rad", "heading_deg"}
+    _no_unknown(origin, "start", start_t, start_keys)
+    if "x_m" not in start_t or "y_m" not in start_t:
+        raise UsageError(f"{origin}: start.x_m and start.y_m must be set")
+    heading = _number(origin, "start.heading_rad", start_t.get("heading_rad", 0.0))
+    if "heading_deg" in start_t:
+        heading = math.radians(_number(origin, "start.heading_deg", start_t["heading_deg"]))
+    start = Pose(
+        _number(origin, "start.x_m", start_t["x_m"]),
+        _number(origin, "start.y_m", start_t["y_m"]),
+        heading,
+    )
+    cam_t = _table(origin, data, "camera")
+    camera = CameraParams()
+    _no_unknown(origin, "camera", cam_t, set(camera.__dataclass_fields__))
+    for key, value in cam_t.items():
+        current = getattr(camera, key)
+        if isinstance(current, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise UsageError(f"{origin}: camera.{key} must be an integer, got {value!r}")
+            camera = replace(camera, **{key: value})  # type: ignore[arg-type]
+        else:
+            number = _number(origin, f"camera.{key}", value)
+            camera = replace(camera, **{key: number})  # type: ignore[arg-type]
+    try:
+        camera.validate()
+    except UsageError as exc:
+        raise UsageError(f"{origin}: {exc}") from None
+    height = _number(origin, "obstacle_height_m", data.get("obstacle_height_m", 1.0))
+    _check(f"{origin}: obstacle_height_m", height, 0.01, 100.0)
+    seed = data.get("texture_seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise UsageError(f"{origin}: texture_seed must be a non-negative integer, got {seed!r}")
+    env = EnvMap(
+        name=name,
+        occupied=np.ascontiguousarray(occupied, dtype=bool),
+        metres_per_pixel=mpp,
+        start=start,
+        camera=camera,
+        obstacle_height_m=height,
+        texture_seed=seed,
+    )
+    if not (0.0 < start.x_m < env.width_m and 0.0 < start.y_m < env.height_m):
+        raise UsageError(
+            f"{origin}: start ({start.x_m:g}, {start.y_m:g}) m is outside the "
+            f"{env.width_m:g} x {env.height_m:g} m map"
+        )
+    row, col = env.cell_of(start.x_m, start.y_m)
+    if env.occupied[row, col]:
+        raise UsageError(f"{origin}: start ({start.x_m:g}, {start.y_m:g}) m is on an obstacle")
+    return env
+
+
+def _table(origin: str, data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
+    """Return a sub-table (empty when absent); raise UsageError when not a table."""
+    value = data.get(key, {})
+    if not isinstance(value, Mapping):
+        raise UsageError(f"{origin}: {key} must be a table")
+    return value
+
+
+def _no_unknown(origin: str, table: str, data: Mapping[str, Any], known: set[str]) -> None:
+    """Raise UsageError on a key that the table does not know."""
+    unknown = set(data) - known
+    if unknown:
+        raise UsageError(f"{origin}: unknown keys in [{table}]: {sorted(unknown)}")
+
+
+def _number(origin: str, key: str, value: Any) -> float:
+    """Return a finite float or raise UsageError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise UsageError(f"{origin}: {key} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _check(name: str, value: float, low: float, high: float) -> None:
+    """Raise UsageError unless low <= value <= high."""
+    if not (low <= value <= high):
+        raise UsageError(f"{name} = {value!r} is out of range: must be >= {low} and <= {high}")

@@ -1,0 +1,291 @@
+"""A textured pinhole-camera renderer of a map's floor and extruded obstacles, with truth.
+
+Camera: at ``height_m`` above the floor, looking along the robot's heading, pitched down by
+``pitch_deg``; image x right, y down, principal point at the image centre. Each pixel's
+ray is fixed in the robot frame, so per frame only a fan of horizontal rays is cast against
+the occupancy grid (one per azimuth bin). Each pixel then takes the wall face its bin hit,
+intersects its own ray with that face's plane, and sees the wall if it reaches it before the
+floor and below the obstacle height; the floor otherwise, or the far background (sky) when
+it points above the horizon or over a wall. Rendering is supersampled and area-averaged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from vpcli.core.records import ImageU8
+from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.textures import noise_texture
+
+FloatArray = npt.NDArray[np.float32]
+F64Array = npt.NDArray[np.float64]
+
+TEXTURE_MPP = 0.01
+"""Texture resolution on the floor and on walls, metres per texture pixel."""
+WALL_TEXTURE_LENGTH_M = 10.24
+"""Walls repeat their texture every this many metres along the wall."""
+SKY_COLUMNS = 2048
+SKY_ROWS = 512
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered camera frame and its ground truth."""
+
+    image: ImageU8
+    floor_mask: ImageU8
+    """255 where the pixel sees the floor, 0 elsewhere (walls, sky)."""
+
+
+def horizon_row_px(camera: CameraParams) -> float:
+    """Return the image row (pixel centres from 0) of the horizon: y = cy - f tan(pitch)."""
+    cy = (camera.height_px - 1) / 2.0
+    return cy - camera.focal_px * math.tan(math.radians(camera.pitch_deg))
+
+
+def floor_row_px(camera: CameraParams, distance_m: float) -> float:
+    """Return the image row where the floor at a horizontal distance ahead is seen."""
+    cy = (camera.height_px - 1) / 2.0
+    depression = math.atan2(camera.height_m, distance_m)
+    return cy + camera.focal_px * math.tan(depression - math.radians(camera.pitch_deg))
+
+
+def wall_top_row_px(camera: CameraParams, distance_m: float, wall_height_m: float) -> float:
+    """Return the image row where the top edge of a wall at a distance ahead is seen."""
+    cy = (camera.height_px - 1) / 2.0
+    elevation = math.atan2(wall_height_m - camera.height_m, distance_m)
+    return cy + camera.focal_px * math.tan(-elevation - math.radians(camera.pitch_deg))
+
+
+def floor_homography(camera: CameraParams) -> F64Array:
+    """Return the 3x3 homography from robot-frame floor points (forward, left, 1) to pixels."""
+    phi = math.radians(camera.pitch_deg)
+    f = camera.focal_px
+    cx, cy = (camera.width_px - 1) / 2.0, (camera.height_px - 1) / 2.0
+    h = camera.height_m
+    # camera coordinates of a floor point (a, b, 0), camera h above the robot origin:
+    # X = -b, Y = h cos(phi) - a sin(phi), Z = a cos(phi) + h sin(phi).
+    to_cam = np.array(
+        [
+            [0.0, -1.0, 0.0],
+            [-math.sin(phi), 0.0, h * math.cos(phi)],
+            [math.cos(phi), 0.0, h * math.sin(phi)],
+        ]
+    )
+    k = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    out: F64Array = k @ to_cam
+    return out
+
+
+class Renderer:
+    """Renders gray camera frames and ground-truth floor masks of a map at given poses."""
+
+    def __init__(self, env: EnvMap, *, supersample: int = 2) -> None:
+        self.env = env
+        self.camera = env.camera.validate()
+        self.supersample = supersample
+        self._build_textures()
+        self._build_rays()
+        self._build_grid()
+
+    def _build_textures(self) -> None:
+        """Make the floor, wall and sky textures and stack them into one atlas."""
+        env = self.env
+        seed = env.texture_seed
+        fh = math.ceil(env.height_m / TEXTURE_MPP) + 2
+        fw = math.ceil(env.width_m / TEXTURE_MPP) + 2
+        floor = noise_texture(
+            fh,
+            fw,
+            seed=seed * 3 + 1,
+            scales_px=(1.5, 4.0, 10.0, 30.0),
+            weights=(0.25, 0.45, 0.35, 0.3),
+            mean=140.0,
+            contrast=45.0,
+        )
+        wh = math.ceil(env.obstacle_height_m / TEXTURE_MPP) + 2
+        ww = round(WALL_TEXTURE_LENGTH_M / TEXTURE_MPP)
+        wall = noise_texture(
+            wh,
+            ww,
+            seed=seed * 3 + 2,
+            scales_px=(1.5, 4.0, 12.0, 40.0),
+            weights=(0.25, 0.4, 0.35, 0.3),
+            mean=85.0,
+            contrast=38.0,
+        )
+        sky = noise_texture(
+            SKY_ROWS,
+            SKY_COLUMNS,
+            seed=seed * 3 + 3,
+            scales_px=(6.0, 30.0),
+            weights=(0.3, 0.6),
+            mean=200.0,
+            contrast=18.0,
+        )
+        width = max(fw, ww, SKY_COLUMNS)
+        pad = 4
+        atlas = np.zeros((fh + wh + SKY_ROWS + 2 * pad, width), np.uint8)
+        atlas[:fh, :fw] = floor
+        self._wall_row0 = fh + pad
+        atlas[self._wall_row0 : self._wall_row0 + wh, :ww] = wall
+        self._sky_row0 = self._wall_row0 + wh + pad
+        atlas[self._sky_row0 : self._sky_row0 + SKY_ROWS, :SKY_COLUMNS] = sky
+        self._atlas = atlas
+        self._wall_cols = ww
+
+    def _build_rays(self) -> None:
+        """Precompute each (supersampled) pixel's ray in the robot frame."""
+        cam = self.camera
+        s = self.supersample
+        w, h = cam.width_px * s, cam.height_px * s
+        cx, cy = (cam.width_px - 1) / 2.0, (cam.height_px - 1) / 2.0
+        ub = (np.arange(w, dtype=np.float64) + 0.5) / s - 0.5
+        vb = (np.arange(h, dtype=np.float64) + 0.5) / s - 0.5
+        xn, yn = np.meshgrid((ub - cx) / cam.focal_px, (vb - cy) / cam.focal_px)
+        phi = math.radians(cam.pitch_deg)
+        fwd = math.cos(phi) - yn * math.sin(phi)
+        left = -xn
+        up = -math.sin(phi) - yn * math.cos(phi)
+        hn = np.hypot(fwd, left)
+        azimuth = np.arctan2(left, fwd)
+        slope = up / hn  # height change per metre of horizontal travel
+        elevation = np.arctan2(up, hn)
+        down = up < 0
+        floor_r = np.where(down, cam.height_m / np.where(down, -slope, 1.0), np.inf)
+        self._azimuth = azimuth.astype(np.float32)
+        self._fwd_n = (fwd / hn).astype(np.float32)
+        self._left_n = (left / hn).astype(np.float32)
+        self._slope = slope.astype(np.float32)
+        self._floor_r = floor_r.astype(np.float32)
+        self._sky_y = (
+            self._sky_row0 + np.clip((0.5 - elevation / math.pi) * (SKY_ROWS - 1), 0, SKY_ROWS - 1)
+        ).astype(np.float32)
+        # azimuth bins: one ray per bin is cast against the map each frame
+        nbins = 2 * w
+        lo, hi = float(azimuth.min()), float(azimuth.max())
+        self._bin_azimuth = np.linspace(lo, hi, nbins)
+        step = (hi - lo) / max(nbins - 1, 1)
+        self._bin = np.clip(np.rint((azimuth - lo) / max(step, 1e-12)), 0, nbins - 1)
+        self._bin = self._bin.astype(np.intp)
+
+    def _build_grid(self) -> None:
+        """Pad the occupancy grid (y up) with a border of obstacle cells; set the ray range."""
+        env = self.env
+        self._occ = np.pad(env.occupied[::-1], 1, constant_values=True)
+        diag = math.hypot(env.width_m, env.height_m) + 2 * env.metres_per_pixel
+        finite = np.isfinite(self._floor_r)
+        if finite.all():
+            self._range_m = min(diag, float(self._floor_r.max()) + env.metres_per_pixel)
+        else:
+            self._range_m = diag
+        self._march_m = 0.45 * env.metres_per_pixel
+        self._samples = np.arange(1, math.ceil(self._range_m / self._march_m) + 2) * self._march_m
+
+    def camera_pose(self, pose: Pose) -> Pose:
+        """Return the camera's ground position and heading for a robot pose."""
+        off = self.camera.forward_offset_m
+        return Pose(
+            pose.x_m + off * math.cos(pose.heading_rad),
+            pose.y_m + off * math.sin(pose.heading_rad),
+            pose.heading_rad,
+        )
+
+    def cast(self, pose: Pose) -> tuple[F64Array, npt.NDArray[np.bool_], F64Array]:
+        """Cast the bin rays: return per bin the face axis (x face?) and plane coordinate.
+
+        Returns (hit, x_face, plane_m): whether the ray hit a wall within range, whether
+        the face is perpendicular to x (a plane x = plane_m) or to y (y = plane_m).
+        """
+        mpp = self.env.metres_per_pixel
+        ang = pose.heading_rad + self._bin_azimuth
+        dx, dy = np.cos(ang), np.sin(ang)
+        t = self._samples
+        px = pose.x_m + dx[:, None] * t[None, :]
+        py = pose.y_m + dy[:, None] * t[None, :]
+        ix = np.floor(px / mpp).astype(np.intp) + 1
+        iy = np.floor(py / mpp).astype(np.intp) + 1
+        gh, gw = self._occ.shape
+        np.clip(ix, 0, gw - 1, out=ix)
+        np.clip(iy, 0, gh - 1, out=iy)
+        occ = self._occ[iy, ix]
+        hit = occ.any(axis=1)
+        k = np.argmax(occ, axis=1)
+        rows = np.arange(len(ang))
+        # cells of the last free sample (a) and the first occupied one (b); the march step
+        # is under a cell, so they differ by at most one in each index.
+        kp = np.maximum(k - 1, 0)
+        ax, ay = ix[rows, kp], iy[rows, kp]
+        bx, by = ix[rows, k], iy[rows, k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xb = (np.maximum(ax, bx) - 1) * mpp
+            yb = (np.maximum(ay, by) - 1) * mpp
+            tx = np.where(np.abs(dx) > 1e-12, (xb - pose.x_m) / dx, np.inf)
+            ty = np.where(np.abs(dy) > 1e-12, (yb - pose.y_m) / dy, np.inf)
+        diag = (ax != bx) & (ay != by)
+        # diagonal step: the ray passes through the cell beside the corner it crosses first
+        first_x = tx < ty
+        side_occ = np.where(first_x, self._occ[ay, bx], self._occ[by, ax])
+        x_face = np.where(diag, first_x == side_occ, ax != bx)
+        plane = np.where(x_face, xb, yb)
+        return hit.astype(np.float64), x_face, plane.astype(np.float64)
+
+    def render(self, pose: Pose) -> Frame:
+        """Render the gray image and the ground-truth floor mask seen from a robot pose."""
+        cam_pose = self.camera_pose(pose)
+        hit_b, xface_b, plane_b = self.cast(cam_pose)
+        env = self.env
+        c = np.float32(math.cos(cam_pose.heading_rad))
+        s_ = np.float32(math.sin(cam_pose.heading_rad))
+        x0, y0 = np.float32(cam_pose.x_m), np.float32(cam_pose.y_m)
+        dxw = c * self._fwd_n - s_ * self._left_n
+        dyw = s_ * self._fwd_n + c * self._left_n
+        b = self._bin
+        xface = xface_b[b]
+        plane = plane_b[b].astype(np.float32)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_wall = np.where(xface, (plane - x0) / dxw, (plane - y0) / dyw)
+        r_wall[(hit_b[b] == 0) | ~(r_wall >= 0)] = np.inf
+        floor = self._floor_r < r_wall
+        inv = np.float32(1.0 / TEXTURE_MPP)
+        rf = np.where(floor, self._floor_r, np.float32(0.0))
+        map_x = (x0 + rf * dxw) * inv
+        map_y = (np.float32(env.height_m) - (y0 + rf * dyw)) * inv
+        other = np.flatnonzero(~floor)
+        if len(other):
+            rw = r_wall.reshape(-1)[other]
+            z = np.float32(self.camera.height_m) + self._slope.reshape(-1)[other] * np.where(
+                np.isfinite(rw), rw, np.float32(0.0)
+            )
+            wall = np.isfinite(rw) & (z <= env.obstacle_height_m)
+            dxo, dyo = dxw.reshape(-1)[other], dyw.reshape(-1)[other]
+            rw0 = np.where(wall, rw, np.float32(0.0))
+            along = np.where(
+                xface.reshape(-1)[other], y0 + rw0 * dyo + np.float32(5.12), x0 + rw0 * dxo
+            )
+            wx = np.mod(along * inv, np.float32(self._wall_cols))
+            wy = self._wall_row0 + (np.float32(env.obstacle_height_m) - z) * inv
+            az = np.mod(cam_pose.heading_rad + self._azimuth.reshape(-1)[other], 2 * math.pi)
+            sx = az * ((SKY_COLUMNS - 1) / (2 * math.pi))
+            sy = self._sky_y.reshape(-1)[other]
+            mx, my = map_x.reshape(-1), map_y.reshape(-1)
+            mx[other] = np.where(wall, wx, sx)
+            my[other] = np.where(wall, wy, sy)
+        big = cv2.remap(
+            self._atlas, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        cam = self.camera
+        size = (cam.width_px, cam.height_px)
+        if self.supersample > 1:
+            image = cv2.resize(big, size, interpolation=cv2.INTER_AREA)
+            frac = cv2.resize(floor.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+            mask = np.where(frac >= 0.5, 255, 0).astype(np.uint8)
+        else:
+            image = big
+            mask = np.where(floor, 255, 0).astype(np.uint8)
+        return Frame(image=np.ascontiguousarray(image, np.uint8), floor_mask=mask)
