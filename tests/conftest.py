@@ -31,9 +31,12 @@ def drive_frames(n: int, *, width: int = 320, height: int = 240, seed: int = 0) 
     return frames
 
 
-def write_video(path: Path, frames: list[np.ndarray], *, fps: int = 10) -> Path:
-    """Write gray frames as an H.264 mp4 with PyAV."""
-    with av.open(str(path), "w") as container:
+def write_video(
+    path: Path, frames: list[np.ndarray], *, fps: int = 10, faststart: bool = False
+) -> Path:
+    """Write gray frames as an H.264 mp4 with PyAV (index at the front with ``faststart``)."""
+    options = {"movflags": "faststart"} if faststart else {}
+    with av.open(str(path), "w", options=options) as container:
         stream = container.add_stream("libx264", rate=fps)
         stream.height, stream.width = frames[0].shape
         stream.pix_fmt = "yuv420p"

@@ -65,22 +65,43 @@ class RunSummary:
         return asdict(self)
 
 
-@contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Turn SIGTERM into an Interrupted error for the duration (main thread only)."""
+class StopRequest:
+    """Set by SIGINT or SIGTERM; the run loop stops cleanly at the next frame boundary.
 
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        raise Interrupted("SIGTERM", 143)
+    Raising from a signal handler is not safe here: libraries in the loop (rerun's
+    logging) catch exceptions raised inside them. A second SIGINT raises at once.
+    """
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+
+    def error(self) -> Interrupted | None:
+        """Return the Interrupted error for the signal received, if any."""
+        if self.signal_name is None:
+            return None
+        return Interrupted(self.signal_name, 143 if self.signal_name == "SIGTERM" else 130)
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[StopRequest]:
+    """Catch SIGINT and SIGTERM for the duration (main thread only) into a StopRequest."""
+    request = StopRequest()
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        if request.signal_name == "SIGINT" and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        request.signal_name = signal.Signals(signum).name
 
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
+        previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: signals stay as they are
+        yield request
         return
     try:
-        yield
+        yield request
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def run_analysis(
@@ -90,6 +111,7 @@ def run_analysis(
     *,
     stats: SourceStats | None = None,
     on_frame: Callable[[Frame], None] | None = None,
+    stop: StopRequest | None = None,
 ) -> tuple[RunSummary, BaseException | None]:
     """Run the pipeline over the frames into the sinks; return the summary and any stop error.
 
@@ -127,6 +149,9 @@ def run_analysis(
                     sum_r += result.command.rotation_rad
                 if on_frame is not None:
                     on_frame(frame)
+                if stop is not None and stop.signal_name is not None:
+                    error = stop.error()
+                    break
         except KeyboardInterrupt:
             error = Interrupted("SIGINT", 130)
         except (VpcliError, OSError) as exc:
@@ -142,6 +167,11 @@ def run_analysis(
     if summary.frames_analysed:
         summary.mean_translation_m = sum_t / summary.frames_analysed
         summary.mean_rotation_rad = sum_r / summary.frames_analysed
+    if pipeline.too_small:
+        summary.warnings.append(
+            f"{pipeline.too_small} frames too small to analyse (under 16 pixels a side "
+            "after --roi and --scale)"
+        )
     if stats is not None:
         summary.frames_undecodable = stats.undecodable
         summary.stamps_out_of_order = stats.out_of_order

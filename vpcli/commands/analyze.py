@@ -16,7 +16,7 @@ from vpcli.commands.progress import progress_bar, progress_enabled
 from vpcli.config import PipelineParams, load_params
 from vpcli.core.pipeline import Pipeline
 from vpcli.errors import UsageError
-from vpcli.run import RunSummary, Sink, run_analysis, sigterm_as_interrupt
+from vpcli.run import RunSummary, Sink, run_analysis, stop_on_signals
 from vpcli.sources import FrameSelection, SourceOptions, open_source, select
 
 
@@ -375,7 +375,7 @@ def analyze_into(
         if total is not None:
             total = _selected_total(total, selection)
         with (
-            sigterm_as_interrupt(),
+            stop_on_signals() as stop,
             progress_bar(
                 f"analyze {source.name}", total, enabled=progress_enabled(quiet)
             ) as advance,
@@ -386,6 +386,7 @@ def analyze_into(
                 sinks,
                 stats=source.stats,
                 on_frame=lambda _f: advance(1),
+                stop=stop,
             )
         data = summary.to_dict()
         data["input"] = source.name

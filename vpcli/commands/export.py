@@ -51,6 +51,18 @@ def export(
         sys.stdout.write(text)
         sys.stdout.flush()
         return
+    if output.exists() and not output.is_file():
+        write_stream(output, text)  # a device or pipe: no temporary name possible
+        return
     if output.exists() and not force:
         raise OutputError(f"{output} exists; use --force to overwrite")
     write_text_atomic(output, text)
+
+
+def write_stream(path: Path, text: str) -> None:
+    """Write text to a device or pipe, translating OS errors."""
+    try:
+        with path.open("w", encoding="utf-8") as f:
+            f.write(text)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None

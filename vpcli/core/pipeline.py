@@ -20,6 +20,9 @@ from vpcli.core.potential import control_force, gradient_field, mean_planar_flow
 from vpcli.core.records import FloatArray, FrameResult, ImageU8, Layers, PlaneFit, Status
 from vpcli.errors import UsageError
 
+MIN_PROCESSED_PX = 16
+"""Frames smaller than this on either side after ROI and scaling are not analysed."""
+
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
 
@@ -47,6 +50,7 @@ class Pipeline:
         self._input_shape: tuple[int, int] | None = None
         self._coords: tuple[FloatArray, FloatArray] | None = None
         self._grid: tuple[FloatArray, FloatArray, np.ndarray, np.ndarray] | None = None
+        self.too_small = 0
 
     def reset(self) -> None:
         """Forget the previous frame: the next frame starts a new pair."""
@@ -81,14 +85,20 @@ class Pipeline:
     ) -> FrameResult | None:
         """Add a frame; return the result of the pair it ends, or None for a first frame.
 
-        A frame whose size differs from the previous one starts a new pair.
+        A frame whose size differs from the previous one starts a new pair; a frame
+        smaller than MIN_PROCESSED_PX after ROI and scaling is counted in ``too_small``.
         """
         gray = to_gray(image)
         shape = (gray.shape[0], gray.shape[1])
-        if shape[0] < 8 or shape[1] < 8:
+        if min(shape) * self.params.frames.scale < MIN_PROCESSED_PX:
+            self.too_small += 1
             self.reset()
             return None
         cur = self.prepare(gray)
+        if min(cur.shape) < MIN_PROCESSED_PX:
+            self.too_small += 1
+            self.reset()
+            return None
         prev = self._prev
         restart = self._input_shape != shape
         self._prev = cur

@@ -39,7 +39,12 @@ class VideoSource:
         try:
             self._container = av.open(str(self.path), mode="r")
         except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
-            raise InputError(f"{self.path} is not a video FFmpeg can read: {exc}") from None
+            reason = getattr(exc, "strerror", None) or str(exc)
+            raise InputError(
+                f"{self.path} is not a video FFmpeg can read ({reason}); "
+                "if it was cut short, only files with the index at the front (faststart) "
+                "can be read up to the cut"
+            ) from None
         if not self._container.streams.video:
             self._container.close()
             raise InputError(f"{self.path} has no video stream")
@@ -85,11 +90,12 @@ class VideoSource:
         index = 0
         consecutive = 0
         last_ns: int | None = None
-        for packet in self._container.demux(stream):
+        for packet in self._packets(stream, time_base):
             try:
                 frames = packet.decode()
             except (av.FFmpegError, ValueError) as exc:
-                self._undecodable(f"packet at {_packet_time(packet, time_base)}: {exc}")
+                reason = getattr(exc, "strerror", None) or str(exc)
+                self._undecodable(f"packet at {_packet_time(packet, time_base)}: {reason}")
                 consecutive += 1
                 if consecutive > MAX_CONSECUTIVE_ERRORS:
                     raise InputError(
@@ -114,6 +120,37 @@ class VideoSource:
                 image = vframe.to_ndarray(format="gray")
                 yield Frame(index=index, timestamp_ns=ts_ns, image=np.ascontiguousarray(image))
                 index += 1
+        declared = int(stream.frames or 0)
+        if declared and index < declared:
+            message = (
+                f"{self.path.name}: the header declares {declared} frames but only {index} "
+                "could be decoded; the file looks truncated"
+            )
+            if self.strict:
+                raise DecodeError(message)
+            self.stats.warnings.append(message)
+
+    def _packets(self, stream: Any, time_base: Fraction) -> Iterator[Any]:
+        """Yield the stream's packets; a demuxer error ends the stream with a warning."""
+        last = "the start"
+        packets = self._container.demux(stream)
+        while True:
+            try:
+                packet = next(packets)
+            except StopIteration:
+                return
+            except (av.FFmpegError, ValueError, OSError) as exc:
+                reason = getattr(exc, "strerror", None) or str(exc)
+                if self.strict:
+                    raise DecodeError(f"{self.path}: cannot read past {last}: {reason}") from None
+                self.stats.warnings.append(
+                    f"{self.path.name}: the file ends in damaged data after {last} ({reason}); "
+                    "analysed up to there"
+                )
+                return
+            if packet.pts is not None:
+                last = _packet_time(packet, time_base)
+            yield packet
 
     def _undecodable(self, what: str) -> None:
         """Count an undecodable packet, or raise in strict mode."""
