@@ -398,9 +398,10 @@ def choose_topic(info: LogInfo, topic: str | None) -> TopicInfo:
             return images[0]
         if not images:
             others = "; ".join(t.describe() for t in info.topics) or "none"
+            damaged = f"; the log is damaged: {info.damaged}" if info.damaged else ""
             raise InputError(
                 f"no image topic in {info.name}; topics: {others} "
-                f"(vpcli reads {', '.join(SUPPORTED_TYPES)})"
+                f"(vpcli reads {', '.join(SUPPORTED_TYPES)}){damaged}"
             )
         raise UsageError(
             f"{info.name} has {len(images)} image topics; choose one with --topic: {listing}"
@@ -679,7 +680,7 @@ class McapSource:
                 f"({(last_ns - start) / 1e9:.3f} s after the file's first message)"
             )
         text = f"{path.name} is damaged: {reason}; {reached}; the rest of the file is lost"
-        log.warning(text)
+        log.debug(text)
         self.stats.warnings.append(text)
 
     def _fields(
