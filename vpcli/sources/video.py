@@ -49,6 +49,9 @@ class VideoSource:
             self._container.close()
             raise InputError(f"{self.path} has no video stream")
         stream = self._container.streams.video[0]
+        if stream.codec_context is None:
+            self._container.close()
+            raise InputError(f"{self.path}: its video stream has no codec FFmpeg can decode")
         check_frame_size(
             stream.codec_context.width or 1, stream.codec_context.height or 1, str(self.path)
         )
