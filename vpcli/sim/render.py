@@ -29,6 +29,8 @@ TEXTURE_MPP = 0.01
 """Texture resolution on the floor and on walls, metres per texture pixel."""
 WALL_TEXTURE_LENGTH_M = 10.24
 """Walls repeat their texture every this many metres along the wall."""
+FLOOR_TEXTURE_M = 20.48
+"""The floor texture repeats every this many metres in x and y (maps larger than this)."""
 SKY_COLUMNS = 2048
 SKY_ROWS = 512
 
@@ -97,9 +99,11 @@ class Renderer:
         """Make the floor, wall and sky textures and stack them into one atlas."""
         env = self.env
         seed = env.texture_seed
-        fh = math.ceil(env.height_m / TEXTURE_MPP) + 2
-        fw = math.ceil(env.width_m / TEXTURE_MPP) + 2
-        floor = noise_texture(
+        period = round(FLOOR_TEXTURE_M / TEXTURE_MPP)
+        fh = min(math.ceil(env.height_m / TEXTURE_MPP) + 2, period)
+        fw = min(math.ceil(env.width_m / TEXTURE_MPP) + 2, period)
+        self._floor_period = (fw if fw == period else 0, fh if fh == period else 0)
+        tile = noise_texture(
             fh,
             fw,
             seed=seed * 3 + 1,
@@ -108,6 +112,9 @@ class Renderer:
             mean=140.0,
             contrast=45.0,
         )
+        # one extra row and column, wrapped, so bilinear sampling is seamless at the period
+        floor = np.pad(tile, ((0, 1), (0, 1)), mode="wrap")
+        fh, fw = floor.shape
         wh = math.ceil(env.obstacle_height_m / TEXTURE_MPP) + 2
         ww = round(WALL_TEXTURE_LENGTH_M / TEXTURE_MPP)
         wall = noise_texture(
@@ -256,6 +263,11 @@ class Renderer:
         rf = np.where(floor, self._floor_r, np.float32(0.0))
         map_x = (x0 + rf * dxw) * inv
         map_y = (np.float32(env.height_m) - (y0 + rf * dyw)) * inv
+        px_, py_ = self._floor_period
+        if px_:
+            map_x = np.mod(map_x, np.float32(px_))
+        if py_:
+            map_y = np.mod(map_y, np.float32(py_))
         other = np.flatnonzero(~floor)
         if len(other):
             rw = r_wall.reshape(-1)[other]

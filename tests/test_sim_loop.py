@@ -1,0 +1,204 @@
+"""The closed loop: it moves, it turns away from obstacles, its errors are seeded; maps, robot."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vpcli.errors import InputError, UsageError
+from vpcli.sim.loop import (
+    SimParams,
+    perturb,
+    plane_corruptor,
+    run_records,
+    sim_pipeline_params,
+)
+from vpcli.sim.maps import CameraParams, EnvMap, Pose, clearance_map, load_map
+from vpcli.sim.robot import first_contact, move
+from vpcli.sim.trials import summarise, trial_result
+
+MPP = 0.05
+
+
+def corridor(obstacle: str | None) -> EnvMap:
+    """A 3 m wide corridor along +x; optionally a box on its left or right side ahead."""
+    occ = np.zeros((60, 200), bool)  # rows from the top: row 0 is y = 3 m
+    occ[:4, :] = True
+    occ[-4:, :] = True
+    if obstacle == "left":
+        occ[4:24, 40:52] = True  # y 1.8..2.8 m, x 2.0..2.6 m
+    elif obstacle == "right":
+        occ[36:56, 40:52] = True  # y 0.2..1.2 m
+    return EnvMap(
+        name="corridor",
+        occupied=occ,
+        metres_per_pixel=MPP,
+        start=Pose(1.0, 1.5, 0.0),
+        camera=CameraParams(),
+    )
+
+
+def open_room() -> EnvMap:
+    """An empty 8 x 8 m room, start in the middle heading +x."""
+    return EnvMap(
+        name="room",
+        occupied=np.zeros((160, 160), bool),
+        metres_per_pixel=MPP,
+        start=Pose(4.0, 4.0, 0.0),
+        camera=CameraParams(),
+    )
+
+
+def test_open_room_moves_forward_without_collision() -> None:
+    env = open_room()
+    recs = run_records(
+        env, SimParams(steps=30), sim_pipeline_params(), rng=np.random.default_rng(0)
+    )
+    assert len(recs) == 30
+    assert not any(r.collided for r in recs)
+    assert all(r.status in ("start", "ok") for r in recs)
+    result = trial_result(0, 0, recs, 0.1)
+    assert result.distance_m > 1.2  # most of 29 steps of Tm = 0.05 m
+    assert abs(recs[-1].heading_rad) < math.radians(15)  # nothing to turn away from
+    assert recs[-1].x_m > 5.2
+
+
+@pytest.mark.parametrize(("side", "sign"), [("left", -1.0), ("right", 1.0)])
+def test_first_commands_turn_away_from_the_obstacle(side: str, sign: float) -> None:
+    env = corridor(side)
+    recs = run_records(env, SimParams(steps=6), sim_pipeline_params(), rng=np.random.default_rng(0))
+    ok = [r for r in recs if r.status == "ok"]
+    assert len(ok) == 5
+    # obstacle on the left: R < 0 (a right turn, REP 103); on the right: R > 0. The very
+    # first pair may still be about straight (|R| < 0.1 Rm); the turn then builds up.
+    rm = sim_pipeline_params().control.max_rotation_rad
+    assert sum(sign * r.rotation_rad > 0 for r in ok) >= 4
+    assert all(sign * r.rotation_rad > -0.1 * rm for r in ok)
+    assert all(sign * r.rotation_rad > 0.2 * rm for r in ok[1:])
+    assert sum(r.rotation_rad for r in ok) * sign > 0
+
+
+def test_errors_are_reproducible_with_a_seed() -> None:
+    env = corridor("left")
+    sim = SimParams(steps=8, motion_error=0.2, plane_error=0.2)
+    params = sim_pipeline_params()
+    a = run_records(env, sim, params, rng=np.random.default_rng(7))
+    b = run_records(env, sim, params, rng=np.random.default_rng(7))
+    c = run_records(env, sim, params, rng=np.random.default_rng(8))
+    assert a == b
+    assert a != c
+    clean = run_records(env, SimParams(steps=8), params, rng=np.random.default_rng(7))
+    assert clean != a
+
+
+def test_motion_error_model() -> None:
+    rng = np.random.default_rng(3)
+    values = np.array([perturb(2.0, 0.2, rng) for _ in range(2000)])
+    assert values.min() >= 1.6 and values.max() <= 2.4
+    assert values.min() < 1.65 and values.max() > 2.35
+    assert perturb(2.0, 0.0, rng) == 2.0
+
+
+def test_plane_corruptor_flips_the_given_fraction() -> None:
+    plane = np.zeros((120, 160), np.uint8)
+    plane[60:] = 255
+    out = plane_corruptor(0.2, np.random.default_rng(1))(plane)
+    flipped = (out != plane).mean()
+    assert flipped == pytest.approx(0.2, abs=0.01)
+    assert set(np.unique(out)) <= {0, 255}
+    assert (plane[60:] == 255).all()  # the input is not modified
+
+
+def test_collision_ends_the_run_and_is_recorded() -> None:
+    env = corridor(None)
+    # start 0.25 m from the wall at y = 2.8 m, facing it
+    start = Pose(3.0, 2.55, math.pi / 2)
+    recs = run_records(
+        env, SimParams(steps=20), sim_pipeline_params(), rng=np.random.default_rng(0), start=start
+    )
+    assert recs[-1].collided
+    assert recs[-1].status == "collision"
+    assert not any(r.collided for r in recs[:-1])
+    assert recs[-1].clearance_m == pytest.approx(0.2, abs=0.03)
+    summary = summarise([trial_result(0, 0, recs, 0.1)])
+    assert summary["collision_free_rate"] == 0.0
+
+
+def test_robot_motion_and_contact() -> None:
+    p = move(Pose(1.0, 1.0, 0.0), 0.1, math.pi / 2)
+    assert p.heading_rad == pytest.approx(math.pi / 2)
+    assert p.x_m == pytest.approx(1.0 + 0.1 * math.cos(math.pi / 4))
+    assert p.y_m == pytest.approx(1.0 + 0.1 * math.sin(math.pi / 4))
+    env = corridor(None)
+    clearance = clearance_map(env)
+    # the corridor's walls are 0.2 m thick: free space is y in (0.2, 2.8)
+    assert clearance.at(3.0, 1.5) == pytest.approx(1.3, abs=0.03)
+    assert clearance.at(3.0, 0.5) == pytest.approx(0.3, abs=0.03)
+    assert clearance.at(0.5, 1.5) == pytest.approx(0.5, abs=0.03)  # the map border
+    hit = first_contact(Pose(3.0, 0.6, 0.0), Pose(3.0, 0.3, 0.0), clearance, radius_m=0.2)
+    assert hit is not None and hit.y_m == pytest.approx(0.4, abs=0.03)
+    assert first_contact(Pose(3.0, 1.5, 0.0), Pose(3.5, 1.5, 0.0), clearance, radius_m=0.2) is None
+
+
+def write_map(tmp_path: Path, sidecar: str) -> Path:
+    """Write a small map PNG with a sidecar; return the PNG's path."""
+    import cv2
+
+    img = np.full((40, 60), 255, np.uint8)
+    img[:, :5] = 0
+    path = tmp_path / "m.png"
+    cv2.imwrite(str(path), img)
+    (tmp_path / "m.toml").write_text(sidecar, encoding="utf-8")
+    return path
+
+
+def test_map_sidecar_is_loaded_and_validated(tmp_path: Path) -> None:
+    path = write_map(
+        tmp_path,
+        "metres_per_pixel = 0.1\n[start]\nx_m = 3.0\ny_m = 2.0\nheading_deg = 90\n"
+        "[camera]\npitch_deg = 30\nwidth_px = 160\nheight_px = 120\n",
+    )
+    env = load_map(path)
+    assert env.width_m == pytest.approx(6.0) and env.height_m == pytest.approx(4.0)
+    assert env.start.heading_rad == pytest.approx(math.pi / 2)
+    assert env.camera.pitch_deg == 30 and env.camera.width_px == 160
+    assert env.occupied[:, :5].all() and not env.occupied[:, 5:].any()
+    moved = load_map(path, overrides={"start.x_m": 4.0, "camera.focal_px": 200.0})
+    assert moved.start.x_m == 4.0 and moved.camera.focal_px == 200.0
+    with pytest.raises(UsageError, match="on an obstacle"):
+        load_map(path, overrides={"start.x_m": 0.2})
+    with pytest.raises(UsageError, match="outside"):
+        load_map(path, overrides={"start.y_m": 9.0})
+    with pytest.raises(UsageError, match="pitch_deg"):
+        load_map(path, overrides={"camera.pitch_deg": 95.0})
+    with pytest.raises(InputError, match="not found"):
+        load_map(tmp_path / "missing.png")
+
+
+def test_map_sidecar_errors(tmp_path: Path) -> None:
+    path = write_map(tmp_path, "[start]\nx_m = 3.0\ny_m = 2.0\n")
+    with pytest.raises(UsageError, match="metres_per_pixel"):
+        load_map(path)
+    path = write_map(tmp_path, "metres_per_pixel = 0.1\nstart = 3\n")
+    with pytest.raises(UsageError, match="table"):
+        load_map(path)
+    path = write_map(tmp_path, "metres_per_pixel = 0.1\nscale = 2\n[start]\nx_m=3\ny_m=2\n")
+    with pytest.raises(UsageError, match="unknown"):
+        load_map(path)
+    path = write_map(tmp_path, "metres_per_pixel = [\n")
+    with pytest.raises(UsageError, match="invalid TOML"):
+        load_map(path)
+    (tmp_path / "bad.png").write_bytes(b"not an image")
+    with pytest.raises(InputError, match="cannot read"):
+        load_map(tmp_path / "bad.png")
+
+
+def test_sample_maps_load() -> None:
+    root = Path(__file__).resolve().parents[1] / "sample_data" / "maps"
+    for name in ("room", "corridor", "hall"):
+        env = load_map(root / f"{name}.png")
+        assert env.occupied.any() and (~env.occupied).mean() > 0.4
+        assert clearance_map(env).at(env.start.x_m, env.start.y_m) > 0.5
