@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from vpcli import __version__
-from vpcli.commands import analyze, export, info, simulate
+from vpcli.commands import analyze, evaluate, export, info, simulate
 
 app = typer.Typer(
     name="vpcli",
@@ -45,6 +45,7 @@ app.command("analyze")(analyze.analyze)
 app.command("export")(export.export)
 app.command("info")(info.info)
 app.command("simulate")(simulate.simulate)
+app.command("evaluate")(evaluate.evaluate)
 
 
 def main() -> None:

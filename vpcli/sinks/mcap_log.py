@@ -10,14 +10,16 @@ Log and publish times are the frame timestamps on the input's time base.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 import cv2
+import numpy as np
 
 from vpcli import __version__
-from vpcli.core.records import FrameResult
+from vpcli.core.records import FrameResult, ImageU8
 from vpcli.errors import OutputError
 from vpcli.sinks.control_series import JSON_SCHEMA, control_row
 from vpcli.sinks.files import part_path, publish
@@ -150,3 +152,60 @@ def read_control_rows(path: Path) -> list[dict[str, Any]]:
     if not rows:
         raise InputError(f"{path} has no {CONTROL_TOPIC} messages: is it a vpcli analysis?")
     return rows
+
+
+def read_plane_images(path: Path) -> Iterator[tuple[int, ImageU8]]:
+    """Yield ``(timestamp_ns, plane)`` of the ``/vp/dominant_plane`` messages, in log order.
+
+    The plane is uint8 (H, W), 255 plane / 0 obstacle, at processing resolution; the
+    timestamp is the message's log time (the frame time). Raises InputError when the log
+    has no plane images (analyze ran without ``--layers``) or cannot be read.
+    """
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from google.protobuf.message import DecodeError
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    from vpcli.errors import InputError
+
+    count = 0
+    try:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            for _schema, _channel, message in reader.iter_messages(topics=[PLANE_TOPIC]):
+                msg = CompressedImage()
+                msg.ParseFromString(message.data)
+                buf = np.frombuffer(msg.data, np.uint8)
+                plane = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE) if len(buf) else None
+                if plane is None:
+                    raise InputError(
+                        f"{path}: the {PLANE_TOPIC} image at {message.log_time} ns is not a "
+                        "readable PNG"
+                    )
+                count += 1
+                yield message.log_time, np.asarray(plane, np.uint8)
+    except FileNotFoundError:
+        raise InputError(f"input not found: {path}") from None
+    except (McapError, ValueError, OSError, EOFError, DecodeError) as exc:
+        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from None
+    if count == 0:
+        raise InputError(f"{path} has no {PLANE_TOPIC} images: rerun vpcli analyze with --layers")
+
+
+def read_metadata(path: Path) -> dict[str, str]:
+    """Return the ``vpcli`` metadata record of an analysis MCAP (empty when absent)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    from vpcli.errors import InputError
+
+    try:
+        with path.open("rb") as f:
+            for record in make_reader(f).iter_metadata():
+                if record.name == METADATA_NAME:
+                    return dict(record.metadata)
+    except FileNotFoundError:
+        raise InputError(f"input not found: {path}") from None
+    except (McapError, ValueError, OSError, EOFError) as exc:
+        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from None
+    return {}

@@ -1,0 +1,396 @@
+"""``vpcli evaluate``: the dominant plane of an analysis scored against ground-truth masks.
+
+The planes come from the ``/vp/dominant_plane`` topic of an analysis MCAP (analyze ran with
+``--layers``); the truth is a folder of PNG masks (nonzero = floor), matched to the planes
+by timestamp through ``index.csv`` when the folder has one, else by the number in each
+file name (a frame index or a timestamp in nanoseconds). See docs/evaluate.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import cv2
+import numpy as np
+import typer
+
+from vpcli.commands.common import command_errors
+from vpcli.commands.export import resolve_mcap
+from vpcli.commands.outputs import write_text_atomic
+from vpcli.core.metrics import FloorScore, score_frame, summarise_scores
+from vpcli.errors import InputError, OutputError, UsageError
+
+MASK_SUFFIXES = (".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
+INDEX_NAME = "index.csv"
+CSV_NAME = "evaluation.csv"
+PLOT_NAME = "iou.png"
+CSV_COLUMNS = (
+    "frame",
+    "timestamp_ns",
+    "iou",
+    "precision",
+    "recall",
+    "plane_fraction",
+    "truth_fraction",
+    "status",
+)
+MAX_TIME_TOLERANCE_NS = 1_000_000
+"""Timestamps match when they differ by at most this (and half the frame interval)."""
+
+
+@dataclass(frozen=True)
+class TruthIndex:
+    """The truth masks of a folder, by timestamp or by frame index, and the rule used."""
+
+    by_timestamp: dict[int, Path]
+    by_frame: dict[int, Path]
+    rule: str
+    """``index.csv``, ``file name = frame index`` or ``file name = timestamp_ns``."""
+    count: int
+
+
+def _last_number(name: str) -> int | None:
+    """Return the last group of digits in a file stem, or None."""
+    groups = re.findall(r"\d+", name)
+    return int(groups[-1]) if groups else None
+
+
+def read_truth_index(folder: Path, *, frames: set[int], stamps: set[int]) -> TruthIndex:
+    """Index the masks of a folder; ``frames`` and ``stamps`` are the analysis's, to choose
+    whether file-name numbers are frame indices or timestamps."""
+    if not folder.exists():
+        raise InputError(f"truth masks not found: {folder}")
+    if not folder.is_dir():
+        raise InputError(f"--truth must be a folder of PNG masks, got the file {folder}")
+    index = folder / INDEX_NAME
+    if index.is_file():
+        return _read_index_csv(index)
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MASK_SUFFIXES)
+    if not files:
+        raise InputError(f"no mask images (PNG) in {folder}")
+    numbered: dict[int, Path] = {}
+    for p in files:
+        n = _last_number(p.stem)
+        if n is None:
+            continue
+        if n in numbered:
+            raise InputError(f"{folder}: {numbered[n].name} and {p.name} carry the same number {n}")
+        numbered[n] = p
+    if not numbered:
+        raise InputError(
+            f"the masks in {folder} have no number in their names (frame index or "
+            f"timestamp) and there is no {INDEX_NAME}"
+        )
+    as_stamp = sum(1 for n in numbered if n in stamps)
+    as_frame = sum(1 for n in numbered if n in frames)
+    if as_stamp > as_frame:
+        return TruthIndex(numbered, {}, "file name = timestamp_ns", len(numbered))
+    return TruthIndex({}, numbered, "file name = frame index", len(numbered))
+
+
+def _read_index_csv(index: Path) -> TruthIndex:
+    """Read ``index.csv``: a ``file`` column and ``timestamp_ns`` and/or a frame column."""
+    try:
+        with index.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"cannot read {index}: {exc}") from None
+    header = set(rows[0]) if rows else set()
+    frame_key = next((k for k in ("frame_index", "frame") if k in header), None)
+    if "file" not in header or ("timestamp_ns" not in header and frame_key is None):
+        raise InputError(
+            f"{index} needs a 'file' column and a 'timestamp_ns' or 'frame_index' column"
+        )
+    by_stamp: dict[int, Path] = {}
+    by_frame: dict[int, Path] = {}
+    for line, row in enumerate(rows, start=2):
+        try:
+            path = index.parent / str(row["file"])
+            if row.get("timestamp_ns"):
+                by_stamp[int(row["timestamp_ns"])] = path
+            if frame_key is not None and row.get(frame_key):
+                by_frame[int(row[frame_key])] = path
+        except (TypeError, ValueError):
+            raise InputError(f"{index} line {line}: not an integer frame or timestamp") from None
+    return TruthIndex(by_stamp, by_frame, INDEX_NAME, len(rows))
+
+
+def _nearest(sorted_stamps: np.ndarray, t: int, tolerance_ns: int) -> int | None:
+    """Return the stamp of ``sorted_stamps`` nearest to t within the tolerance, or None."""
+    if len(sorted_stamps) == 0:
+        return None
+    i = int(np.searchsorted(sorted_stamps, t))
+    best: int | None = None
+    for j in (i - 1, i):
+        if 0 <= j < len(sorted_stamps):
+            s = int(sorted_stamps[j])
+            if abs(s - t) <= tolerance_ns and (best is None or abs(s - t) < abs(best - t)):
+                best = s
+    return best
+
+
+def _time_tolerance(stamps: Sequence[int]) -> int:
+    """Return the matching tolerance: 1 ms, or half the median frame interval if smaller."""
+    if len(stamps) < 2:
+        return MAX_TIME_TOLERANCE_NS
+    gaps = np.diff(np.sort(np.asarray(stamps, dtype=np.int64)))
+    gaps = gaps[gaps > 0]
+    if len(gaps) == 0:
+        return MAX_TIME_TOLERANCE_NS
+    return int(min(MAX_TIME_TOLERANCE_NS, float(np.median(gaps)) / 2))
+
+
+def read_mask(path: Path) -> np.ndarray:
+    """Read a truth mask as a 2-D uint8 image (nonzero = floor)."""
+    if not path.is_file():
+        raise InputError(f"truth mask not found: {path}")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise InputError(f"cannot read the truth mask {path}")
+    if image.ndim == 3:
+        image = image[..., :3].max(axis=2)
+    return np.asarray(image != 0, np.uint8)
+
+
+def _roi(metadata: Mapping[str, str]) -> tuple[int, int, int, int] | None:
+    """Return the analysis's region of interest from its recorded parameters, if any."""
+    import tomllib
+
+    text = metadata.get("params_toml", "")
+    try:
+        roi = tomllib.loads(text).get("frames", {}).get("roi_px") if text else None
+    except tomllib.TOMLDecodeError:
+        return None
+    if isinstance(roi, list) and len(roi) == 4 and all(isinstance(v, int) for v in roi):
+        return roi[0], roi[1], roi[2], roi[3]
+    return None
+
+
+def evaluate_analysis(mcap: Path, truth: Path) -> tuple[list[FloorScore], dict[str, Any]]:
+    """Score every plane of an analysis MCAP that has a truth mask; return scores and report."""
+    from vpcli.sinks.mcap_log import read_control_rows, read_metadata, read_plane_images
+
+    rows = read_control_rows(mcap)
+    by_time = {int(r["timestamp_ns"]): r for r in rows}
+    planes = read_plane_images(mcap)
+    first = next(planes)  # raises InputError when there are none
+    stamps = sorted(by_time)
+    frames = {int(r["frame"]) for r in rows}
+    index = read_truth_index(truth, frames=frames, stamps=set(stamps))
+    roi = _roi(read_metadata(mcap))
+    tolerance = _time_tolerance(stamps)
+    truth_stamps = np.array(sorted(index.by_timestamp), dtype=np.int64)
+    scores: list[FloorScore] = []
+    used: set[Path] = set()
+    plane_frames = 0
+    unmatched = 0
+
+    def planes_all() -> Any:
+        yield first
+        yield from planes
+
+    for t, plane in planes_all():
+        plane_frames += 1
+        row = by_time.get(t)
+        frame = int(row["frame"]) if row is not None else -1
+        status = str(row["status"]) if row is not None else ""
+        path: Path | None = None
+        if len(truth_stamps):
+            s = _nearest(truth_stamps, t, tolerance)
+            path = index.by_timestamp[s] if s is not None else None
+        if path is None and row is not None:
+            path = index.by_frame.get(frame)
+        if path is None:
+            unmatched += 1
+            continue
+        mask = read_mask(path)
+        if roi is not None:
+            x, y, w, h = roi
+            if mask.shape[0] >= y + h and mask.shape[1] >= x + w:
+                mask = mask[y : y + h, x : x + w]
+        used.add(path)
+        scores.append(
+            score_frame(
+                plane, mask, frame_index=frame, timestamp_ns=t, no_plane=status == "no_plane"
+            )
+        )
+    if not scores:
+        raise InputError(
+            f"no plane of {mcap} matches a truth mask in {truth} (rule: {index.rule}); "
+            "check that the masks belong to this input"
+        )
+    report = {
+        "analysis": str(mcap),
+        "truth": str(truth),
+        "match_rule": index.rule,
+        "plane_frames": plane_frames,
+        "truth_masks": index.count,
+        "matched": len(scores),
+        "planes_without_truth": unmatched,
+        "truth_without_plane": max(index.count - len(used), 0),
+        "summary": summarise_scores(scores),
+    }
+    return scores, report
+
+
+def evaluation_csv(scores: Sequence[FloorScore]) -> str:
+    """Return the per-frame scores as CSV text."""
+    lines = [",".join(CSV_COLUMNS)]
+    for s in scores:
+        status = "no_plane" if s.no_plane else "ok"
+        lines.append(
+            f"{s.frame_index},{s.timestamp_ns},{s.iou:.6f},{s.precision:.6f},{s.recall:.6f},"
+            f"{s.plane_fraction:.6f},{s.truth_fraction:.6f},{status}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def draw_iou_plot(scores: Sequence[FloorScore], *, title: str) -> np.ndarray:
+    """Draw IoU (and precision, recall) over time as a BGR image with OpenCV."""
+    width, height = 960, 420
+    left, right, top, bottom = 70, 20, 40, 50
+    img = np.full((height, width, 3), 255, np.uint8)
+    t0 = scores[0].timestamp_ns
+    times = np.array([(s.timestamp_ns - t0) / 1e9 for s in scores])
+    span = float(times.max()) if len(times) and times.max() > 0 else 1.0
+    pw, ph = width - left - right, height - top - bottom
+
+    def xy(t: float, v: float) -> tuple[int, int]:
+        return int(left + pw * t / span), int(top + ph * (1.0 - v))
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for v in np.linspace(0.0, 1.0, 6):
+        y = xy(0, v)[1]
+        cv2.line(img, (left, y), (width - right, y), (225, 225, 225), 1)
+        cv2.putText(img, f"{v:.1f}", (left - 40, y + 5), font, 0.45, (60, 60, 60), 1)
+    for k in range(6):
+        t = span * k / 5
+        x = xy(t, 0)[0]
+        cv2.line(img, (x, top), (x, top + ph), (235, 235, 235), 1)
+        cv2.putText(img, f"{t:.1f}", (x - 12, top + ph + 20), font, 0.45, (60, 60, 60), 1)
+    cv2.rectangle(img, (left, top), (left + pw, top + ph), (0, 0, 0), 1)
+    cv2.putText(
+        img,
+        "time s, from the first scored frame",
+        (left + pw // 2 - 140, height - 8),
+        font,
+        0.5,
+        (0, 0, 0),
+        1,
+    )
+    series = (
+        ("precision", [s.precision for s in scores], (200, 140, 40)),
+        ("recall", [s.recall for s in scores], (60, 160, 60)),
+        ("IoU", [s.iou for s in scores], (40, 40, 200)),
+    )
+    for name, values, colour in series:
+        pts = np.array([xy(t, v) for t, v in zip(times, values, strict=True)], np.int32)
+        if len(pts) > 1:
+            cv2.polylines(img, [pts], False, colour, 2 if name == "IoU" else 1, cv2.LINE_AA)
+        else:
+            cv2.circle(img, tuple(int(c) for c in pts[0]), 3, colour, -1)
+    for s, t in zip(scores, times, strict=True):
+        if s.no_plane:
+            x, y = xy(float(t), s.iou)
+            cv2.drawMarker(img, (x, y), (0, 0, 255), cv2.MARKER_TILTED_CROSS, 8, 1)
+    mean = float(np.mean([s.iou for s in scores]))
+    y = xy(0, mean)[1]
+    cv2.line(img, (left, y), (left + pw, y), (40, 40, 200), 1, cv2.LINE_4)
+    cv2.putText(img, title, (left, 25), font, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    legend_x = width - right - 330
+    for i, (name, _values, colour) in enumerate(series):
+        x = legend_x + i * 110
+        cv2.line(img, (x, 22), (x + 25, 22), colour, 2)
+        cv2.putText(img, name, (x + 30, 27), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    """Write a PNG atomically enough for a plot (encode first, then one write)."""
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise OutputError(f"cannot encode {path}")
+    try:
+        path.write_bytes(data.tobytes())
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def _default_truth(analysis: Path, mcap: Path) -> Path:
+    """Return ``masks/`` beside the analysis (a simulator run folder), or raise."""
+    folder = analysis if analysis.is_dir() else mcap.parent
+    candidate = folder / "masks"
+    if candidate.is_dir():
+        return candidate
+    raise UsageError("give the ground-truth masks with --truth FOLDER")
+
+
+@command_errors
+def evaluate(
+    analysis: Annotated[
+        Path,
+        typer.Argument(
+            help="An analysis MCAP written by vpcli analyze --layers, or its run folder.",
+            show_default=False,
+        ),
+    ],
+    truth: Annotated[
+        Path | None,
+        typer.Option(
+            "--truth",
+            "-t",
+            help="Folder of ground-truth PNG masks (nonzero = floor), with or without index.csv.",
+            show_default="masks/ in the run folder",
+        ),
+    ] = None,
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print the report as JSON on stdout.")
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot", help="PNG plot of IoU over time.", show_default="<run folder>/iou.png"
+        ),
+    ] = None,
+    csv_path: Annotated[
+        Path | None,
+        typer.Option("--csv", help="Per-frame scores.", show_default="<run folder>/evaluation.csv"),
+    ] = None,
+) -> None:
+    """Score the dominant plane of an analysis against ground-truth floor masks."""
+    mcap = resolve_mcap(analysis)
+    truth_dir = truth if truth is not None else _default_truth(analysis, mcap)
+    scores, report = evaluate_analysis(mcap, truth_dir)
+    folder = mcap.parent
+    csv_out = csv_path or folder / CSV_NAME
+    plot_out = plot or folder / PLOT_NAME
+    write_text_atomic(csv_out, evaluation_csv(scores))
+    s = report["summary"]
+    title = f"{mcap.parent.name}: mean IoU {s['mean_iou']:.3f}, median {s['median_iou']:.3f}"
+    _write_png(plot_out, draw_iou_plot(scores, title=title))
+    report["csv"] = str(csv_out)
+    report["plot"] = str(plot_out)
+    if json_output:
+        sys.stdout.write(json.dumps(report, indent=2, sort_keys=True) + "\n")
+        return
+    worst = s["worst_frame"]
+    lines = [
+        f"frames scored     {report['matched']} of {report['plane_frames']} planes "
+        f"({report['planes_without_truth']} without truth, "
+        f"{report['truth_without_plane']} masks unused; match: {report['match_rule']})",
+        f"IoU               mean {s['mean_iou']:.3f}  median {s['median_iou']:.3f}  "
+        f"worst {worst['iou']:.3f} (frame {worst['frame_index']}, "
+        f"{worst['timestamp_ns'] / 1e9:.3f} s)",
+        f"precision, recall {s['mean_precision']:.3f}, {s['mean_recall']:.3f} (means)",
+        f"frames w/o plane  {s['frames_without_plane']}",
+        f"per frame         {csv_out}",
+        f"plot              {plot_out}",
+    ]
+    typer.echo("\n".join(lines))
