@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import cv2
@@ -37,6 +38,16 @@ def to_gray(image: np.ndarray) -> ImageU8:
     if image.dtype != np.uint8:
         raise ValueError(f"expected uint8 pixels, got {image.dtype}")
     return np.ascontiguousarray(image)
+
+
+def _inf_where_not_finite(flow: FloatArray) -> FloatArray:
+    """Return the flow with +inf in both components of every pixel with a non-finite one."""
+    if math.isfinite(float(flow.sum())):  # a NaN or inf anywhere makes the sum non-finite
+        return flow
+    finite = np.isfinite(flow[..., 0]) & np.isfinite(flow[..., 1])
+    if bool(finite.all()):  # the sum overflowed
+        return flow
+    return np.where(finite[..., None], flow, np.float32(np.inf))
 
 
 class Pipeline:
@@ -108,13 +119,12 @@ class Pipeline:
         return self._pair(prev, cur, frame_index, timestamp_ns, plane_hook)
 
     def _pixel_coords(self, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
-        """Return cached per-pixel x and y coordinate arrays for a processed shape."""
-        if self._coords is None or self._coords[0].shape != shape:
-            h, w = shape
-            xs = np.arange(w, dtype=np.float32)
-            ys = np.arange(h, dtype=np.float32)
-            gx, gy = np.meshgrid(xs, ys)
-            self._coords = (gx, gy)
+        """Return cached pixel x (1, W) and y (H, 1) coordinates, which broadcast to a shape."""
+        h, w = shape
+        if self._coords is None or (self._coords[1].shape[0], self._coords[0].shape[1]) != shape:
+            xs = np.arange(w, dtype=np.float32)[None, :]
+            ys = np.arange(h, dtype=np.float32)[:, None]
+            self._coords = (xs, ys)
         return self._coords
 
     def _pair(
@@ -128,7 +138,6 @@ class Pipeline:
         """Run the method on one processed frame pair."""
         p = self.params
         flow = self._flow(prev, cur)
-        finite = np.asarray(np.isfinite(flow).all(axis=2))
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
@@ -143,7 +152,7 @@ class Pipeline:
             )
         xs, ys = self._pixel_coords((h, w))
         ux, uy = planar_flow_at(fit.matrix, xs, ys)
-        safe_flow = flow if bool(finite.all()) else np.where(finite[..., None], flow, np.inf)
+        safe_flow = _inf_where_not_finite(flow)
         plane = dominant_plane(
             safe_flow,
             ux,
@@ -152,9 +161,14 @@ class Pipeline:
             tolerance_rel=p.plane.tolerance_rel,
             clean_px=p.plane.clean_px,
         )
-        fraction = float(np.count_nonzero(plane)) / plane.size
-        on = plane > 0
-        planar_px = float(np.median(np.hypot(ux[on][::7], uy[on][::7]))) if on.any() else 0.0
+        on_idx = np.flatnonzero(plane)
+        fraction = float(len(on_idx)) / plane.size
+        sampled = on_idx[::7]
+        planar_px = (
+            float(np.median(np.hypot(ux.ravel()[sampled], uy.ravel()[sampled])))
+            if len(on_idx)
+            else 0.0
+        )
         if fraction < p.plane.min_fraction:
             return self._without_plane(
                 frame_index, timestamp_ns, cur, flow, fit, plane, fraction, ux, uy, planar_px

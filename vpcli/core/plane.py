@@ -92,15 +92,37 @@ def fit_planar_motion(
 def planar_flow_at(
     matrix: npt.NDArray[np.float64], x_px: FloatArray, y_px: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Evaluate the planar flow of a 3x3 motion at points (arrays of any equal shape)."""
+    """Evaluate the planar flow of a 3x3 motion at points (arrays that broadcast together).
+
+    Pixel grids can be passed as a (1, W) row of x and an (H, 1) column of y; the result
+    then has the full (H, W) shape. Computed in float32, in place where possible.
+    """
     m = matrix.astype(np.float32)
-    den = m[2, 0] * x_px + m[2, 1] * y_px + m[2, 2]
+    den: FloatArray | np.float32
     if m[2, 0] == 0.0 and m[2, 1] == 0.0:
-        den = np.float32(m[2, 2])  # type: ignore[assignment]
+        den = np.float32(m[2, 2])
+    else:
+        den = m[2, 0] * x_px + m[2, 1] * y_px
+        den += m[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ux = (m[0, 0] * x_px + m[0, 1] * y_px + m[0, 2]) / den - x_px
-        uy = (m[1, 0] * x_px + m[1, 1] * y_px + m[1, 2]) / den - y_px
-    return ux.astype(np.float32, copy=False), uy.astype(np.float32, copy=False)
+        ux = _planar_component(m[0], x_px, y_px, den, x_px)
+        uy = _planar_component(m[1], x_px, y_px, den, y_px)
+    return ux, uy
+
+
+def _planar_component(
+    row: FloatArray,
+    x_px: FloatArray,
+    y_px: FloatArray,
+    den: FloatArray | np.float32,
+    base: FloatArray,
+) -> FloatArray:
+    """Return (row[0] x + row[1] y + row[2]) / den - base, as float32."""
+    out = np.asarray(row[0] * x_px + row[1] * y_px)
+    out += row[2]
+    out /= den
+    out -= base
+    return out.astype(np.float32, copy=False)
 
 
 def dominant_plane(
@@ -113,15 +135,23 @@ def dominant_plane(
     clean_px: int,
 ) -> ImageU8:
     """Return d: 255 where |u - û| < tolerance_px + tolerance_rel * |û|, 0 elsewhere."""
-    dx = flow[..., 0] - planar_x
+    # In place, in float32: the same operations as the formula, without the temporaries.
+    residual2 = flow[..., 0] - planar_x
     dy = flow[..., 1] - planar_y
-    residual2 = dx * dx + dy * dy
+    residual2 *= residual2
+    dy *= dy
+    residual2 += dy
     if tolerance_rel > 0.0:
-        tol = tolerance_px + tolerance_rel * np.sqrt(planar_x * planar_x + planar_y * planar_y)
-        inside = residual2 < tol * tol
+        tol = planar_x * planar_x
+        tol += planar_y * planar_y
+        np.sqrt(tol, out=tol)
+        tol *= tolerance_rel
+        tol += tolerance_px
+        tol *= tol
+        inside = residual2 < tol
     else:
         inside = residual2 < tolerance_px * tolerance_px
-    mask = inside.astype(np.uint8) * np.uint8(PLANE)
+    mask = inside.view(np.uint8) * np.uint8(PLANE)
     if clean_px > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * clean_px + 1, 2 * clean_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)

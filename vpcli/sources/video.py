@@ -10,7 +10,9 @@ from types import TracebackType
 from typing import Any
 
 import av
+import cv2
 import numpy as np
+import numpy.typing as npt
 
 from vpcli.errors import DecodeError, InputError
 from vpcli.sources.base import Frame, SourceStats, check_frame_size
@@ -93,6 +95,7 @@ class VideoSource:
         index = 0
         consecutive = 0
         last_ns: int | None = None
+        gray = GrayConverter()
         for packet in self._packets(stream, time_base):
             try:
                 frames = packet.decode()
@@ -120,7 +123,7 @@ class VideoSource:
                     index += 1
                     continue
                 last_ns = ts_ns
-                image = vframe.to_ndarray(format="gray")
+                image = gray(vframe)
                 yield Frame(index=index, timestamp_ns=ts_ns, image=np.ascontiguousarray(image))
                 index += 1
         declared = int(stream.frames or 0)
@@ -161,6 +164,65 @@ class VideoSource:
             raise DecodeError(f"{self.path}: cannot decode {what}")
         self.stats.undecodable += 1
         log.debug("skipping undecodable %s", what)
+
+
+_LUMA_FIRST_FORMATS = frozenset(
+    {"yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p"}
+)
+"""8-bit planar YUV formats: FFmpeg's gray conversion of them is a function of luma alone."""
+
+
+class GrayConverter:
+    """Converts decoded frames to gray exactly as ``to_ndarray(format="gray")`` does, faster.
+
+    For 8-bit planar YUV, FFmpeg's conversion maps each luma value through a fixed range
+    conversion. The table of that mapping is measured once per format, size and colour
+    range, by converting a frame that holds every value at many columns; frames are then
+    converted with the table (several times faster). When the measured mapping is not a
+    function of luma alone, or for other formats, frames go through FFmpeg as before.
+    """
+
+    def __init__(self) -> None:
+        self._tables: dict[tuple[Any, ...], npt.NDArray[np.uint8] | None] = {}
+
+    def __call__(self, frame: Any) -> npt.NDArray[np.uint8]:
+        """Return the gray image of a decoded video frame, (H, W) uint8."""
+        name = frame.format.name
+        if name not in _LUMA_FIRST_FORMATS:
+            return np.asarray(frame.to_ndarray(format="gray"), np.uint8)
+        key = (name, frame.width, frame.height, frame.color_range, frame.colorspace)
+        if key not in self._tables:
+            self._tables[key] = _luma_table(name, frame)
+        table = self._tables[key]
+        if table is None:
+            return np.asarray(frame.to_ndarray(format="gray"), np.uint8)
+        plane = frame.planes[0]
+        luma = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)
+        return np.asarray(cv2.LUT(luma[: frame.height, : frame.width], table), np.uint8)
+
+
+def _luma_table(name: str, like: Any) -> npt.NDArray[np.uint8] | None:
+    """Return FFmpeg's luma-to-gray table for frames like ``like``; None if it is not one."""
+    w, h = like.width, like.height
+    rows = np.arange(h, dtype=np.int64)[:, None]
+    cols = np.arange(w, dtype=np.int64)[None, :]
+    values = ((rows * 97 + cols) % 256).astype(np.uint8)  # every value, at shifting columns
+    try:
+        probe = av.VideoFrame(w, h, name)
+        probe.color_range = like.color_range
+        probe.colorspace = like.colorspace
+        plane = probe.planes[0]
+        buffer = np.zeros((plane.buffer_size // plane.line_size, plane.line_size), np.uint8)
+        buffer[:h, :w] = values
+        plane.update(buffer.tobytes())
+        out = np.asarray(probe.to_ndarray(format="gray"), np.uint8)
+    except (av.FFmpegError, ValueError, TypeError, AttributeError):
+        return None
+    table = np.zeros(256, np.uint8)
+    table[values.ravel()] = out.ravel()
+    if len(np.unique(values)) != 256 or not np.array_equal(table[values], out):
+        return None
+    return table
 
 
 def _packet_time(packet: Any, time_base: Fraction) -> str:
