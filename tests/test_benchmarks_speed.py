@@ -1,0 +1,64 @@
+"""The speed benchmark runs end to end on a tiny clip (no timing is asserted)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from vpcli.sources.video import GrayConverter
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
+
+
+def test_speed_benchmark_writes_its_report(tmp_path: Path) -> None:
+    out = tmp_path / "docs"
+    args = ["--frames", "12", "--repeats", "1", "--out", str(out), "--workdir", str(tmp_path)]
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    text = (out / "benchmarks-speed.md").read_text(encoding="utf-8")
+    for needle in (
+        "| 1. decode only",
+        "| 2. decode + default flow",
+        "| 3. vpcli analyze, CSV + MCAP",
+        "| 4. vpcli analyze, all outputs",
+        "| 5. baseline",
+        "3/2",
+        "4/5",
+        "| clip x10 | 120 |",
+        "## Machine",
+    ):
+        assert needle in text
+    assert "| configuration |" in done.stdout
+    chart = cv2.imread(str(out / "benchmarks-speed.png"))
+    assert chart is not None and chart.shape[1] > 0
+
+
+def test_fast_gray_conversion_equals_ffmpeg(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    path = tmp_path / "noise.mp4"
+    for color_range in (1, 2):  # limited (MPEG) and full (JPEG) range
+        with av.open(str(path), "w") as container:
+            stream = container.add_stream("libx264", rate=10)
+            stream.width, stream.height = 70, 46  # not multiples of 16: padded line strides
+            stream.pix_fmt = "yuv420p"
+            stream.codec_context.color_range = color_range
+            for _ in range(3):
+                image = rng.integers(0, 256, (46, 70, 3), dtype=np.uint8)
+                frame = av.VideoFrame.from_ndarray(image, format="bgr24").reformat(format="yuv420p")
+                container.mux(stream.encode(frame))
+            container.mux(stream.encode(None))
+        convert = GrayConverter()
+        with av.open(str(path)) as container:
+            for frame in container.decode(video=0):
+                expected = frame.to_ndarray(format="gray")
+                got = convert(frame)
+                assert got.dtype == np.uint8 and got.flags.c_contiguous
+                np.testing.assert_array_equal(got, expected)
+        assert all(table is not None for table in convert._tables.values())  # the fast path ran
