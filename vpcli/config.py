@@ -24,11 +24,13 @@ else:  # pragma: no cover - Python 3.10
 
 FlowMethod = Literal["dis", "farneback", "lk"]
 DisPreset = Literal["ultrafast", "fast", "medium"]
+FlowDirection = Literal["backward", "forward"]
 MotionModel = Literal["affine", "homography"]
 RobustMethod = Literal["ransac", "lmeds", "magsac"]
 
 FLOW_METHODS: tuple[str, ...] = get_args(FlowMethod)
 DIS_PRESETS: tuple[str, ...] = get_args(DisPreset)
+FLOW_DIRECTIONS: tuple[str, ...] = get_args(FlowDirection)
 MOTION_MODELS: tuple[str, ...] = get_args(MotionModel)
 ROBUST_METHODS: tuple[str, ...] = get_args(RobustMethod)
 
@@ -48,10 +50,12 @@ class FlowParams:
     lk_grid_step_px: int = 8
     lk_window_px: int = 21
     lk_levels: int = 3
+    direction: FlowDirection = "forward"
 
     def validate(self) -> None:
         """Raise UsageError on an out-of-range value."""
         _choice("flow.method", self.method, FLOW_METHODS)
+        _choice("flow.direction", self.direction, FLOW_DIRECTIONS)
         _choice("flow.dis_preset", self.dis_preset, DIS_PRESETS)
         _in_range("flow.farneback_pyr_scale", self.farneback_pyr_scale, 0.05, 0.95)
         _in_range("flow.farneback_levels", self.farneback_levels, 1, 10)
@@ -70,8 +74,8 @@ class PlaneParams:
 
     model: MotionModel = "homography"
     robust_method: RobustMethod = "ransac"
-    tolerance_px: float = 0.5
-    tolerance_rel: float = 0.1
+    tolerance_px: float = 0.3
+    tolerance_rel: float = 0.15
     min_fraction: float = 0.5
     ransac_iterations: int = 500
     ransac_confidence: float = 0.995
@@ -79,6 +83,7 @@ class PlaneParams:
     seed: int = 0
     fit_step_px: int = 8
     clean_px: int = 2
+    fill_unseen: bool = False
 
     def validate(self) -> None:
         """Raise UsageError on an out-of-range value."""

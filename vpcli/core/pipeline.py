@@ -19,6 +19,7 @@ from vpcli.core.plane import (
 )
 from vpcli.core.potential import control_force, gradient_field, mean_planar_flow_on_plane
 from vpcli.core.records import FloatArray, FrameResult, ImageU8, Layers, PlaneFit, Status
+from vpcli.core.refine import fill_unseen, to_forward
 from vpcli.errors import UsageError
 
 MIN_PROCESSED_PX = 16
@@ -137,7 +138,10 @@ class Pipeline:
     ) -> FrameResult:
         """Run the method on one processed frame pair."""
         p = self.params
-        flow = self._flow(prev, cur)
+        # backward: flow from t to t-1, so the plane test happens at the pixels of frame t
+        # (every pixel of t has a source in t-1 under forward motion); see refine.py
+        backward = p.flow.direction == "backward"
+        flow = self._flow(cur, prev) if backward else self._flow(prev, cur)
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
@@ -161,6 +165,10 @@ class Pipeline:
             tolerance_rel=p.plane.tolerance_rel,
             clean_px=p.plane.clean_px,
         )
+        if p.plane.fill_unseen:
+            plane = fill_unseen(plane, uy)
+        if backward:
+            flow, ux, uy, fit = to_forward(flow, ux, uy, fit)
         on_idx = np.flatnonzero(plane)
         fraction = float(len(on_idx)) / plane.size
         sampled = on_idx[::7]

@@ -1,0 +1,626 @@
+"""Quality benchmark: dominant-plane IoU, turn direction and closed-loop collision-free rates.
+
+Renders scenes with the simulator's renderer along scripted trajectories (obstacle left,
+right and ahead, a corridor, a turning robot, low and high cameras), runs the core pipeline
+per setting (each flow back end with each motion model, the defaults, and the paper's exact
+method), scores the dominant plane against the renderer's ground-truth floor masks, checks
+the turn direction where the right answer is clear, and runs seeded closed-loop trials on
+the sample maps without errors and with the paper's 20 % motion and plane errors.
+
+Run from the repository root::
+
+    python benchmarks/quality.py --out docs          # the full run (about half an hour)
+    python benchmarks/quality.py --quick --out /tmp/q  # smoke test (seconds)
+
+Writes ``benchmarks.md`` (the quality section) and ``benchmarks-quality.png`` (quality versus
+speed) into ``--out``, and ``benchmarks-quality.json`` with every number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from vpcli.config import PipelineParams  # noqa: E402
+from vpcli.core.metrics import score_frame  # noqa: E402
+from vpcli.core.pipeline import Pipeline  # noqa: E402
+from vpcli.core.records import Status  # noqa: E402
+from vpcli.sim.loop import SimParams, run_records, sim_pipeline_params  # noqa: E402
+from vpcli.sim.maps import CameraParams, EnvMap, Pose, clearance_map, load_map  # noqa: E402
+from vpcli.sim.render import Renderer  # noqa: E402
+from vpcli.sim.session import SessionOptions, jittered_start  # noqa: E402
+from vpcli.sim.trials import summarise, trial_result  # noqa: E402
+
+MPP = 0.05
+SIZE_M = 10.0
+SAMPLE_MAPS = ("room", "corridor", "hall")
+
+PAPER_TOML = ROOT / "docs" / "paper.toml"
+"""The paper's exact method as a config file (``vpcli analyze --config docs/paper.toml``)."""
+
+
+def paper_overrides() -> dict[str, object]:
+    """Return the overrides of docs/paper.toml as ``{"section.key": value}``."""
+    import tomllib
+
+    data = tomllib.loads(PAPER_TOML.read_text(encoding="utf-8"))
+    return {f"{sec}.{key}": value for sec, table in data.items() for key, value in table.items()}
+
+
+PREVIOUS_DEFAULTS: dict[str, object] = {
+    "plane.tolerance_px": 0.5,
+    "plane.tolerance_rel": 0.1,
+}
+"""The defaults before this benchmark chose them (for the before/after rows)."""
+
+FLOWS: dict[str, dict[str, object]] = {
+    "dis-medium": {"flow.method": "dis", "flow.dis_preset": "medium"},
+    "dis-fast": {"flow.method": "dis", "flow.dis_preset": "fast"},
+    "farneback": {"flow.method": "farneback"},
+    "lk": {"flow.method": "lk"},
+}
+MODELS = ("homography", "affine")
+
+TURN_MIN_OBSTACLE = 0.01
+"""A frame's turn is scored when the obstacle covers at least this share of the image..."""
+TURN_MIN_SIDE = 0.9
+"""...and at least this share of the obstacle's pixels lies in one half of the image."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A rendered sequence: frames, truth masks and, per frame, the clear turn (if any)."""
+
+    name: str
+    description: str
+    images: list[np.ndarray]
+    masks: list[np.ndarray]
+    turns: list[int]
+    """Per frame: -1 the right answer is a right turn (R < 0), +1 a left turn, 0 unclear."""
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """How to build one scene: obstacles, camera, trajectory."""
+
+    name: str
+    description: str
+    boxes: tuple[tuple[float, float, float, float], ...] = ()
+    """Obstacles (x0, y0, x1, y1) in metres, world frame (y to the robot's left at start)."""
+    camera: CameraParams = field(default_factory=CameraParams)
+    start: Pose = field(default_factory=lambda: Pose(2.0, 5.0, 0.0))
+    step_m: float = 0.04
+    turn_rad: float = 0.0
+    seed: int = 0
+    sample_map: str = ""
+
+
+SPECS: tuple[SceneSpec, ...] = (
+    SceneSpec("left", "box ahead-left, driving straight", ((4.2, 5.25, 4.8, 6.0),), seed=1),
+    SceneSpec("right", "box ahead-right, driving straight", ((4.2, 4.0, 4.8, 4.75),), seed=2),
+    SceneSpec("ahead", "box straight ahead", ((4.6, 4.7, 5.2, 5.3),), seed=3),
+    SceneSpec(
+        "corridor",
+        "1.4 m corridor, driving along it",
+        ((0.0, 5.7, 10.0, 10.0), (0.0, 0.0, 10.0, 4.3)),
+        seed=4,
+    ),
+    SceneSpec(
+        "turning",
+        "sample map room, arcing left (0.04 m, 0.03 rad a frame)",
+        sample_map="room",
+        start=Pose(1.2, 1.2, 0.6),
+        turn_rad=0.03,
+        seed=5,
+    ),
+    SceneSpec(
+        "low-camera",
+        "camera 0.25 m high, pitched 20 deg (far walls at the top); box left",
+        ((4.0, 5.2, 4.6, 5.9),),
+        camera=CameraParams(height_m=0.25, pitch_deg=20.0),
+        seed=6,
+    ),
+    SceneSpec(
+        "high-camera",
+        "camera 0.8 m high, pitched 40 deg; box right",
+        ((3.4, 4.1, 4.0, 4.75),),
+        camera=CameraParams(height_m=0.8, pitch_deg=40.0),
+        seed=7,
+    ),
+)
+
+
+def _grid(boxes: Sequence[tuple[float, float, float, float]]) -> np.ndarray:
+    """Return an occupancy grid (row 0 = top = high y) of the open square with boxes."""
+    n = round(SIZE_M / MPP)
+    occ = np.zeros((n, n), bool)
+    for x0, y0, x1, y1 in boxes:
+        c0, c1 = round(x0 / MPP), round(x1 / MPP)
+        r0, r1 = n - round(y1 / MPP), n - round(y0 / MPP)
+        occ[max(r0, 0) : r1, max(c0, 0) : c1] = True
+    return occ
+
+
+def build_env(spec: SceneSpec, *, with_boxes: bool = True) -> EnvMap:
+    """Return the scene's map (without its boxes when ``with_boxes`` is False)."""
+    if spec.sample_map:
+        env = load_map(ROOT / "sample_data" / "maps" / f"{spec.sample_map}.png")
+        return replace(env, texture_seed=spec.seed)
+    return EnvMap(
+        name=spec.name,
+        occupied=_grid(spec.boxes if with_boxes else ()),
+        metres_per_pixel=MPP,
+        start=spec.start,
+        camera=spec.camera,
+        texture_seed=spec.seed,
+    )
+
+
+def render_scene(spec: SceneSpec, frames: int) -> Scene:
+    """Render the scripted trajectory; derive each frame's clear turn from the boxes' pixels."""
+    env = build_env(spec)
+    renderer = Renderer(env)
+    empty = Renderer(build_env(spec, with_boxes=False)) if spec.boxes else None
+    pose = spec.start if not spec.sample_map else env.start
+    images, masks, turns = [], [], []
+    for _ in range(frames):
+        frame = renderer.render(pose)
+        images.append(frame.image)
+        masks.append(frame.floor_mask)
+        turn = 0
+        if empty is not None:
+            box = (empty.render(pose).floor_mask > 0) & (frame.floor_mask == 0)
+            n = int(box.sum())
+            if n >= TURN_MIN_OBSTACLE * box.size:
+                half = box.shape[1] // 2
+                left = int(box[:, :half].sum())
+                if left >= TURN_MIN_SIDE * n:
+                    turn = -1  # obstacle on the left: turn right
+                elif n - left >= TURN_MIN_SIDE * n:
+                    turn = 1
+        turns.append(turn)
+        mid = pose.heading_rad + spec.turn_rad / 2
+        pose = Pose(
+            pose.x_m + spec.step_m * math.cos(mid),
+            pose.y_m + spec.step_m * math.sin(mid),
+            pose.heading_rad + spec.turn_rad,
+        )
+    return Scene(spec.name, spec.description, images, masks, turns)
+
+
+@dataclass
+class SceneResult:
+    """Scores of one setting on one scene."""
+
+    scene: str
+    mean_iou: float
+    min_iou: float
+    frames: int
+    no_plane: int
+    turn_frames: int
+    turn_right: int
+    seconds: float
+
+
+def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
+    """Run the pipeline over a scene; score IoU per frame and the turn where it is clear."""
+    pipeline = Pipeline(params, layers=True)
+    ious: list[float] = []
+    no_plane = turn_frames = turn_right = 0
+    elapsed = 0.0
+    for k, image in enumerate(scene.images):
+        t0 = time.perf_counter()
+        result = pipeline.step(image, frame_index=k, timestamp_ns=k * 100_000_000)
+        elapsed += time.perf_counter() - t0
+        if result is None:
+            continue
+        assert result.layers is not None
+        score = score_frame(
+            result.layers.dominant_plane, scene.masks[k], frame_index=k, timestamp_ns=k
+        )
+        ious.append(score.iou)
+        no_plane += result.status is Status.NO_PLANE
+        if scene.turns[k]:
+            turn_frames += 1
+            r = result.command.rotation_rad
+            turn_right += result.status is Status.OK and r * scene.turns[k] > 0
+    return SceneResult(
+        scene=scene.name,
+        mean_iou=float(np.mean(ious)) if ious else 0.0,
+        min_iou=float(np.min(ious)) if ious else 0.0,
+        frames=len(ious),
+        no_plane=no_plane,
+        turn_frames=turn_frames,
+        turn_right=turn_right,
+        seconds=elapsed,
+    )
+
+
+def settings() -> dict[str, dict[str, object]]:
+    """Return the settings compared: defaults, each model x flow, the paper's method."""
+    out: dict[str, dict[str, object]] = {"defaults": {}}
+    out["previous defaults (0.5 px + 0.1 |u|)"] = dict(PREVIOUS_DEFAULTS)
+    out["defaults + fill_unseen"] = {"plane.fill_unseen": True}
+    out["defaults + backward flow"] = {"flow.direction": "backward"}
+    out["defaults + backward + fill_unseen"] = {
+        "flow.direction": "backward",
+        "plane.fill_unseen": True,
+    }
+    out["defaults at scale 1"] = {"frames.scale": 1.0}
+    for model in MODELS:
+        for flow, overrides in FLOWS.items():
+            out[f"{model} + {flow}"] = {**overrides, "plane.model": model}
+    out["paper (docs/paper.toml)"] = paper_overrides()
+    return out
+
+
+def closed_loop(
+    maps: Sequence[str], *, trials: int, steps: int, error: float, seed: int = 1
+) -> list[dict[str, Any]]:
+    """Collision-free rates of seeded trials per sample map, without errors and with them.
+
+    Trials start from the map's start pose jittered by up to 0.3 m and 15 degrees, as in
+    ``benchmarks/sim_rates.py``; the pipeline runs with the simulator's parameters
+    (``vpcli simulate``'s defaults).
+    """
+    params = sim_pipeline_params()
+    options = SessionOptions(
+        trials=trials, seed=seed, start_jitter_m=0.3, heading_jitter_rad=math.radians(15.0)
+    )
+    rows = []
+    for name in maps:
+        env = load_map(ROOT / "sample_data" / "maps" / f"{name}.png")
+        renderer = Renderer(env)
+        clearance = clearance_map(env)
+        for err in (0.0, error):
+            sim = SimParams(steps=steps, motion_error=err, plane_error=err)
+            results = []
+            for i in range(trials):
+                start_rng, loop_rng = np.random.default_rng([seed, i]).spawn(2)
+                start = jittered_start(env, options, start_rng)
+                records = run_records(
+                    env,
+                    sim,
+                    params,
+                    rng=loop_rng,
+                    start=start,
+                    renderer=renderer,
+                    clearance=clearance,
+                )
+                results.append(trial_result(i, seed, records, sim.dt_s))
+            summary = summarise(results)
+            summary.update(
+                {
+                    "map": name,
+                    "error": err,
+                    "collided_trials": [r.trial for r in results if r.collided],
+                }
+            )
+            rows.append(summary)
+            print(
+                f"closed loop {name} error {err:.0%}: "
+                f"{summary['collision_free']}/{trials} collision-free",
+                flush=True,
+            )
+    return rows
+
+
+def draw_chart(points: Sequence[tuple[str, float, float, float]]) -> np.ndarray:
+    """Draw mean IoU (and worst-scene IoU as a bar) against frames/s, log x, with OpenCV."""
+    width, height = 1000, 560
+    left, right, top, bottom = 80, 330, 50, 60
+    img = np.full((height, width, 3), 255, np.uint8)
+    pw, ph = width - left - right, height - top - bottom
+    fps = [p[3] for p in points]
+    lo = 10 ** math.floor(math.log10(max(min(fps), 1e-3)))
+    hi = 10 ** math.ceil(math.log10(max(max(fps), lo * 10)))
+
+    def xy(f: float, v: float) -> tuple[int, int]:
+        x = left + pw * (math.log10(max(f, lo)) - math.log10(lo)) / math.log10(hi / lo)
+        return int(x), int(top + ph * (1.0 - v))
+
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    grey = (90, 90, 90)
+    for v in np.linspace(0.0, 1.0, 11):
+        y = xy(lo, v)[1]
+        cv2.line(img, (left, y), (left + pw, y), (230, 230, 230), 1)
+        cv2.putText(img, f"{v:.1f}", (left - 40, y + 5), font, 0.45, grey, 1, cv2.LINE_AA)
+    decade = lo
+    while decade <= hi * 1.001:
+        x = xy(decade, 0)[0]
+        cv2.line(img, (x, top), (x, top + ph), (230, 230, 230), 1)
+        label = f"{decade:g}"
+        cv2.putText(img, label, (x - 10, top + ph + 20), font, 0.45, grey, 1, cv2.LINE_AA)
+        decade *= 10
+    for target, colour in ((0.90, (60, 160, 60)), (0.75, (60, 120, 220))):
+        y = xy(lo, target)[1]
+        cv2.line(img, (left, y), (left + pw, y), colour, 1, cv2.LINE_AA)
+    cv2.rectangle(img, (left, top), (left + pw, top + ph), (0, 0, 0), 1)
+    cv2.putText(
+        img,
+        "frames/s (log scale, pipeline only)",
+        (left + pw // 2 - 150, height - 15),
+        font,
+        0.55,
+        (0, 0, 0),
+        1,
+        cv2.LINE_AA,
+    )
+    cv2.putText(
+        img,
+        "IoU: dot = mean over scenes, bar down to the worst scene",
+        (left, 30),
+        font,
+        0.55,
+        (0, 0, 0),
+        1,
+        cv2.LINE_AA,
+    )
+    palette = [
+        (40, 40, 200),
+        (200, 120, 30),
+        (40, 150, 40),
+        (150, 40, 150),
+        (0, 140, 220),
+        (120, 120, 0),
+        (200, 60, 120),
+        (60, 60, 60),
+        (0, 0, 0),
+        (100, 180, 220),
+    ]
+    for i, (name, mean_iou, worst, f) in enumerate(points):
+        colour = palette[i % len(palette)]
+        x, y = xy(f, mean_iou)
+        _, yw = xy(f, worst)
+        cv2.line(img, (x, y), (x, yw), colour, 2, cv2.LINE_AA)
+        cv2.circle(img, (x, y), 6, colour, -1, cv2.LINE_AA)
+        cv2.putText(img, str(i + 1), (x + 7, y - 6), font, 0.45, colour, 1, cv2.LINE_AA)
+        ly = top + 18 * i + 10
+        cv2.circle(img, (left + pw + 20, ly - 4), 5, colour, -1, cv2.LINE_AA)
+        text = f"{i + 1} {name}"[:44]
+        cv2.putText(img, text, (left + pw + 30, ly), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    ly = top + 18 * len(points) + 24
+    cv2.putText(
+        img,
+        "green line: mean target 0.90",
+        (left + pw + 20, ly),
+        font,
+        0.4,
+        (60, 160, 60),
+        1,
+        cv2.LINE_AA,
+    )
+    cv2.putText(
+        img,
+        "blue line: worst-scene target 0.75",
+        (left + pw + 20, ly + 18),
+        font,
+        0.4,
+        (60, 120, 220),
+        1,
+        cv2.LINE_AA,
+    )
+    return img
+
+
+def machine() -> str:
+    """Return a one-line description of this machine."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (
+        f"{cpu}, {os.cpu_count()} logical cores (shared with other jobs), "
+        f"{platform.system()} {platform.release()}, Python {platform.python_version()}, "
+        f"OpenCV {cv2.__version__}, numpy {np.__version__}"
+    )
+
+
+def evaluate_settings(
+    scenes: Sequence[Scene],
+    table: dict[str, dict[str, object]],
+    *,
+    base: PipelineParams | None = None,
+    log: Callable[[str], None] = print,
+) -> list[dict[str, Any]]:
+    """Run every setting over every scene; return one row per setting."""
+    rows = []
+    for name, overrides in table.items():
+        params = (base or PipelineParams()).with_overrides(overrides)
+        per_scene = [run_setting(params, s) for s in scenes]
+        frames = sum(r.frames for r in per_scene) + len(scenes)
+        seconds = sum(r.seconds for r in per_scene)
+        turn_frames = sum(r.turn_frames for r in per_scene)
+        row = {
+            "setting": name,
+            "overrides": dict(overrides),
+            "mean_iou": float(np.mean([r.mean_iou for r in per_scene])),
+            "worst_scene_iou": min(r.mean_iou for r in per_scene),
+            "worst_scene": min(per_scene, key=lambda r: r.mean_iou).scene,
+            "fps": frames / seconds if seconds > 0 else 0.0,
+            "turn_frames": turn_frames,
+            "turn_right": sum(r.turn_right for r in per_scene),
+            "turn_accuracy": (
+                sum(r.turn_right for r in per_scene) / turn_frames if turn_frames else 0.0
+            ),
+            "no_plane_frames": sum(r.no_plane for r in per_scene),
+            "scenes": {r.scene: r.__dict__ for r in per_scene},
+        }
+        rows.append(row)
+        log(
+            f"{name:60s} mean IoU {row['mean_iou']:.3f} worst {row['worst_scene_iou']:.3f} "
+            f"({row['worst_scene']}) turn {row['turn_accuracy']:.1%} of {turn_frames} "
+            f"{row['fps']:.0f} frames/s"
+        )
+    return rows
+
+
+def markdown(
+    rows: Sequence[dict[str, Any]],
+    scenes: Sequence[Scene],
+    loop_rows: Sequence[dict[str, Any]],
+    *,
+    command: str,
+    frames: int,
+    trials: int,
+    steps: int,
+) -> str:
+    """Return the quality section of docs/benchmarks.md."""
+    today = datetime.date.today().isoformat()
+    out = [
+        "# Benchmarks",
+        "",
+        "Speed and memory: [benchmarks-speed.md](benchmarks-speed.md). This page: quality.",
+        "",
+        "## Quality of the dominant plane, turn direction, closed loop",
+        "",
+        f"Produced by `{command}` on {today}; machine: {machine()}.",
+        "",
+        f"Scenes rendered by the simulator's renderer (`vpcli/sim/render.py`, 320x240, "
+        f"focal 300 px) along scripted trajectories, {frames} frames each at 0.04 m a frame, "
+        "scored against the renderer's exact floor masks (IoU of the floor class, "
+        "`vpcli/core/metrics.py`, truth resized to processing resolution):",
+        "",
+        "| scene | what |",
+        "|---|---|",
+    ]
+    out += [f"| {s.name} | {s.description} |" for s in scenes]
+    out += [
+        "",
+        "Turn direction: a frame counts where the right answer is clear, i.e. the boxes "
+        f"(pixels that are floor in the same view without the boxes) cover at least "
+        f"{TURN_MIN_OBSTACLE:.0%} of the image and at least {TURN_MIN_SIDE:.0%} of them lie in "
+        "one half: box on the left, the right answer is R < 0 (turn right), and vice versa. "
+        "A frame without a plane (T = R = 0) counts as wrong.",
+        "",
+        "Frames/s: the core pipeline alone (`Pipeline.step` on in-memory frames, one "
+        "thread of OpenCV's choice, the machine shared), not decoding or writing.",
+        "",
+        "### Quality versus speed",
+        "",
+        "| setting | mean IoU | worst scene (IoU) | turn right | frames w/o plane | frames/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        out.append(
+            f"| {r['setting']} | {r['mean_iou']:.3f} | {r['worst_scene']} "
+            f"({r['worst_scene_iou']:.3f}) | {r['turn_right']}/{r['turn_frames']} "
+            f"({r['turn_accuracy']:.1%}) | {r['no_plane_frames']} | {r['fps']:.0f} |"
+        )
+    out += [
+        "",
+        "![quality versus speed](benchmarks-quality.png)",
+        "",
+        "### Mean IoU per scene",
+        "",
+        "| setting | " + " | ".join(s.name for s in scenes) + " |",
+        "|---|" + "---|" * len(scenes),
+    ]
+    for r in rows:
+        cells = " | ".join(f"{r['scenes'][s.name]['mean_iou']:.3f}" for s in scenes)
+        out.append(f"| {r['setting']} | {cells} |")
+    if loop_rows:
+        out += [
+            "",
+            "### Closed loop: collision-free trials",
+            "",
+            f"{trials} seeded trials per sample map and error setting, {steps} steps "
+            "(0.1 s) each, start pose jittered by up to 0.3 m and 15 degrees, the pipeline "
+            "with `vpcli simulate`'s parameters; errors: each step's T and R multiplied by "
+            "1 + U(-e, e) and a random fraction e of the plane's pixels flipped (the paper's "
+            "Fig. 9-11).",
+            "",
+            "| map | errors (motion, plane) | collision-free | mean distance m | min clearance m |",
+            "|---|---|---|---|---|",
+        ]
+        for r in loop_rows:
+            out.append(
+                f"| {r['map']} | {r['error']:.0%}, {r['error']:.0%} | "
+                f"{r['collision_free']}/{r['trials']} ({r['collision_free_rate']:.0%}) | "
+                f"{r['mean_distance_m']:.1f} | {r['min_clearance_m']:.3f} |"
+            )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and write its files."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("docs"))
+    ap.add_argument("--quick", action="store_true", help="tiny run for the test suite")
+    ap.add_argument("--frames", type=int, default=40, help="frames per scene")
+    ap.add_argument("--trials", type=int, default=50, help="closed-loop trials per map")
+    ap.add_argument("--steps", type=int, default=300, help="steps per closed-loop trial")
+    ap.add_argument("--error", type=float, default=0.2)
+    ap.add_argument("--no-loop", action="store_true", help="skip the closed-loop trials")
+    ap.add_argument(
+        "--loop-from",
+        type=Path,
+        nargs="*",
+        default=None,
+        help="read closed-loop rows from JSON files (lists of rows) instead of running them",
+    )
+    ap.add_argument("--scenes", nargs="*", default=None, help="scene names (default: all)")
+    args = ap.parse_args(argv)
+    specs = [s for s in SPECS if args.scenes is None or s.name in args.scenes]
+    frames, trials, steps, maps = args.frames, args.trials, args.steps, list(SAMPLE_MAPS)
+    table = settings()
+    if args.quick:
+        specs, frames, trials, steps, maps = specs[:2], 6, 2, 20, maps[:1]
+        table = {k: v for k, v in table.items() if k in ("defaults", "homography + lk")}
+        table["paper"] = paper_overrides()
+    scenes = [render_scene(s, frames) for s in specs]
+    rows = evaluate_settings(scenes, table)
+    if args.loop_from:
+        loop_rows = [r for p in args.loop_from for r in json.loads(p.read_text())]
+        trials = int(loop_rows[0]["trials"]) if loop_rows else trials
+    elif args.no_loop:
+        loop_rows = []
+    else:
+        loop_rows = closed_loop(maps, trials=trials, steps=steps, error=args.error)
+    command = "python benchmarks/quality.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    args.out.mkdir(parents=True, exist_ok=True)
+    text = markdown(
+        rows,
+        scenes,
+        loop_rows,
+        command=command.strip(),
+        frames=frames,
+        trials=trials,
+        steps=steps,
+    )
+    (args.out / "benchmarks.md").write_text(text, encoding="utf-8")
+    chart = draw_chart(
+        [(r["setting"], r["mean_iou"], r["worst_scene_iou"], r["fps"]) for r in rows]
+    )
+    cv2.imwrite(str(args.out / "benchmarks-quality.png"), chart)
+    (args.out / "benchmarks-quality.json").write_text(
+        json.dumps({"settings": rows, "closed_loop": loop_rows}, indent=2) + "\n",
+        encoding="utf-8",
+    )
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

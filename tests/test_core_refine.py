@@ -1,0 +1,48 @@
+"""Refinements beyond the paper: backward flow turned forward, unseen rows filled."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.synthetic import forward_pair
+from vpcli.config import PipelineParams
+from vpcli.core import Pipeline, Status
+from vpcli.core.records import PlaneFit
+from vpcli.core.refine import fill_unseen, to_forward
+
+
+def test_to_forward_negates_flows_and_inverts_the_matrix() -> None:
+    matrix = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]])
+    fit = PlaneFit(matrix=matrix, model="homography", inlier_fraction=0.9)
+    flow = np.ones((2, 3, 2), np.float32)
+    ux = np.full((2, 3), 2.0, np.float32)
+    uy = np.full((2, 3), -3.0, np.float32)
+    f, fx, fy, g = to_forward(flow, ux, uy, fit)
+    assert (f == -1).all() and (fx == -2).all() and (fy == 3).all()
+    np.testing.assert_allclose(g.matrix @ matrix, np.eye(3), atol=1e-12)
+    assert g.inlier_fraction == 0.9
+
+
+def test_fill_unseen_marks_rows_leaving_the_image_only() -> None:
+    plane = np.zeros((10, 8), np.uint8)
+    uy = np.full((10, 1), 2.5, np.float32)  # everything moves down 2.5 px
+    out = fill_unseen(plane, uy)
+    assert (out[6:] == 255).all()  # y + 2.5 > 9 - 1 (the margin) from row 6 on
+    assert (out[:6] == 0).all()
+
+
+def test_options_keep_the_turn_signs_on_a_synthetic_pair() -> None:
+    left = (slice(30, 210), slice(0, 90))
+    a, b = forward_pair(obstacle=left)
+    for overrides in (
+        {"flow.direction": "backward"},
+        {"plane.fill_unseen": True},
+        {"flow.direction": "backward", "plane.fill_unseen": True},
+    ):
+        params = PipelineParams().with_overrides({"frames.scale": 1.0, **overrides})
+        pipeline = Pipeline(params, layers=True)
+        assert pipeline.step(a, frame_index=0, timestamp_ns=0) is None
+        result = pipeline.step(b, frame_index=1, timestamp_ns=1)
+        assert result is not None and result.status is Status.OK, overrides
+        assert result.command.rotation_rad < 0, overrides  # obstacle left: turn right
+        assert result.fit is not None and result.command.translation_m > 0
