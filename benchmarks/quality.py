@@ -409,7 +409,7 @@ def draw_chart(points: Sequence[tuple[str, float, float, float]]) -> np.ndarray:
     )
     cv2.putText(
         img,
-        "blue line: worst-scene target 0.75",
+        "orange line: worst-scene target 0.75",
         (left + pw + 20, ly + 18),
         font,
         0.4,
@@ -540,6 +540,7 @@ def markdown(
     for r in rows:
         cells = " | ".join(f"{r['scenes'][s.name]['mean_iou']:.3f}" for s in scenes)
         out.append(f"| {r['setting']} | {cells} |")
+    out += EXPLORATION.splitlines()
     if loop_rows:
         out += [
             "",
@@ -561,6 +562,38 @@ def markdown(
                 f"{r['mean_distance_m']:.1f} | {r['min_clearance_m']:.3f} |"
             )
     return "\n".join(out) + "\n"
+
+
+EXPLORATION = """
+### How the defaults were chosen
+
+Explored with the same scenes (40 frames each) on 2026-12-12, one change at a time over
+the then defaults (DIS medium, homography, forward flow, 0.5 px + 0.1 |u|, clean 2,
+scale 0.5); mean IoU / worst scene / turn right:
+
+| change | mean IoU | worst scene | turn right |
+|---|---|---|---|
+| none (the previous defaults) | 0.903 | 0.805 | 91.0 % |
+| repulsive weight 2, 4, 8, 16; attractive weight 0 | 0.903 | 0.805 | 87-89 % |
+| backward flow (t to t-1) | 0.933 | 0.872 | 92.9 % |
+| backward + tolerance 0.3 px | 0.940 | 0.873 | 92.9 % |
+| backward + 0.3 px + 0.15 \\|u\\| | 0.940 | 0.887 | 96.8 % |
+| backward + 0.3 px + 0.2 \\|u\\| | 0.936 | 0.886 | 96.8 % |
+| backward + RANSAC threshold ratio 1.0 | 0.924 | 0.852 | 94.2 % |
+| backward + clean_px 4 / sigma 6 / sigma 24 | 0.929 | 0.86 | 91.7-92.9 % |
+| backward + scale 1 | 0.946 | 0.885 | 95.5 % (51 frames/s) |
+| 0.3 px + 0.15 \\|u\\| (forward, the new default) | 0.921 | 0.841 | 93.6 % |
+| ... + fill_unseen | 0.937 | 0.888 | 96.8 % |
+| ... + RANSAC 1.0 / 0.2 \\|u\\| / sigma 24 / clean 4 | 0.919-0.927 | 0.83-0.86 | 91.7-95.5 % |
+
+Backward flow and `fill_unseen` both remove the false obstacle band along the bottom edge
+(pixels whose floor leaves the image, so their flow cannot be measured). They stay off by
+default because the closed loop, as the simulator is tuned (repulsive weight 8), relies on
+that band as a constant forward push: without it the robot's rotations saturate at Rm and
+it drifts in an open room (`tests/test_sim_loop.py` fails), and backward flow moves the
+band to the top edge, where it pushes the robot backwards. The tolerance change does not
+reach the closed loop (the simulator sets its own tolerance).
+"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -600,6 +633,11 @@ def main(argv: list[str] | None = None) -> int:
         loop_rows = closed_loop(maps, trials=trials, steps=steps, error=args.error)
     command = "python benchmarks/quality.py " + " ".join(argv if argv is not None else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.loop_from:
+        command += (
+            " (the closed-loop rows by this script's closed_loop(), run as separate "
+            "processes per map and merged with --loop-from)"
+        )
     text = markdown(
         rows,
         scenes,
