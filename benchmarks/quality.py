@@ -9,7 +9,7 @@ the sample maps without errors and with the paper's 20 % motion and plane errors
 
 Run from the repository root::
 
-    python benchmarks/quality.py --out docs          # the full run (about half an hour)
+    python benchmarks/quality.py --out docs          # the full run (20-60 minutes)
     python benchmarks/quality.py --quick --out /tmp/q  # smoke test (seconds)
 
 Writes ``benchmarks.md`` (the quality section) and ``benchmarks-quality.png`` (quality versus
@@ -217,6 +217,8 @@ class SceneResult:
     turn_frames: int
     turn_right: int
     seconds: float
+    step_s: list[float] = field(default_factory=list)
+    """Time of each analysed step (median-based frames/s resists a shared machine's bursts)."""
 
 
 def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
@@ -225,12 +227,15 @@ def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
     ious: list[float] = []
     no_plane = turn_frames = turn_right = 0
     elapsed = 0.0
+    steps: list[float] = []
     for k, image in enumerate(scene.images):
         t0 = time.perf_counter()
         result = pipeline.step(image, frame_index=k, timestamp_ns=k * 100_000_000)
-        elapsed += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        elapsed += dt
         if result is None:
             continue
+        steps.append(dt)
         assert result.layers is not None
         score = score_frame(
             result.layers.dominant_plane, scene.masks[k], frame_index=k, timestamp_ns=k
@@ -250,6 +255,7 @@ def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
         turn_frames=turn_frames,
         turn_right=turn_right,
         seconds=elapsed,
+        step_s=steps,
     )
 
 
@@ -430,8 +436,10 @@ def machine() -> str:
                 break
     except OSError:
         pass
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     return (
-        f"{cpu}, {os.cpu_count()} logical cores (shared with other jobs), "
+        f"{cpu}, {os.cpu_count()} logical cores (shared with other jobs; load average "
+        f"{load} at the end of the run), "
         f"{platform.system()} {platform.release()}, Python {platform.python_version()}, "
         f"OpenCV {cv2.__version__}, numpy {np.__version__}"
     )
@@ -449,8 +457,8 @@ def evaluate_settings(
     for name, overrides in table.items():
         params = (base or PipelineParams()).with_overrides(overrides)
         per_scene = [run_setting(params, s) for s in scenes]
-        frames = sum(r.frames for r in per_scene) + len(scenes)
-        seconds = sum(r.seconds for r in per_scene)
+        step_s = [t for r in per_scene for t in r.step_s]
+        median_s = float(np.median(step_s)) if step_s else 0.0
         turn_frames = sum(r.turn_frames for r in per_scene)
         row = {
             "setting": name,
@@ -458,14 +466,16 @@ def evaluate_settings(
             "mean_iou": float(np.mean([r.mean_iou for r in per_scene])),
             "worst_scene_iou": min(r.mean_iou for r in per_scene),
             "worst_scene": min(per_scene, key=lambda r: r.mean_iou).scene,
-            "fps": frames / seconds if seconds > 0 else 0.0,
+            "fps": 1.0 / median_s if median_s > 0 else 0.0,
             "turn_frames": turn_frames,
             "turn_right": sum(r.turn_right for r in per_scene),
             "turn_accuracy": (
                 sum(r.turn_right for r in per_scene) / turn_frames if turn_frames else 0.0
             ),
             "no_plane_frames": sum(r.no_plane for r in per_scene),
-            "scenes": {r.scene: r.__dict__ for r in per_scene},
+            "scenes": {
+                r.scene: {k: v for k, v in r.__dict__.items() if k != "step_s"} for r in per_scene
+            },
         }
         rows.append(row)
         log(
@@ -482,6 +492,7 @@ def markdown(
     loop_rows: Sequence[dict[str, Any]],
     *,
     command: str,
+    note: str = "",
     frames: int,
     trials: int,
     steps: int,
@@ -495,7 +506,7 @@ def markdown(
         "",
         "## Quality of the dominant plane, turn direction, closed loop",
         "",
-        f"Produced by `{command}` on {today}; machine: {machine()}.",
+        f"Produced by `{command}` on {today}; machine: {machine()}.{note}",
         "",
         f"Scenes rendered by the simulator's renderer (`vpcli/sim/render.py`, 320x240, "
         f"focal 300 px) along scripted trajectories, {frames} frames each at 0.04 m a frame, "
@@ -514,8 +525,10 @@ def markdown(
         "one half: box on the left, the right answer is R < 0 (turn right), and vice versa. "
         "A frame without a plane (T = R = 0) counts as wrong.",
         "",
-        "Frames/s: the core pipeline alone (`Pipeline.step` on in-memory frames, one "
-        "thread of OpenCV's choice, the machine shared), not decoding or writing.",
+        "Frames/s: the core pipeline alone (`Pipeline.step` on in-memory frames at 320x240, "
+        "OpenCV's own threading), 1 / the median time of a step over every scene, so the "
+        "bursts of other jobs on the shared machine weigh less; not decoding or writing. "
+        "The machine was heavily shared during the run: read frames/s as rough ratios.",
         "",
         "### Quality versus speed",
         "",
@@ -603,7 +616,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny run for the test suite")
     ap.add_argument("--frames", type=int, default=40, help="frames per scene")
     ap.add_argument("--trials", type=int, default=50, help="closed-loop trials per map")
-    ap.add_argument("--steps", type=int, default=300, help="steps per closed-loop trial")
+    ap.add_argument("--steps", type=int, default=150, help="steps per closed-loop trial")
     ap.add_argument("--error", type=float, default=0.2)
     ap.add_argument("--no-loop", action="store_true", help="skip the closed-loop trials")
     ap.add_argument(
@@ -633,16 +646,19 @@ def main(argv: list[str] | None = None) -> int:
         loop_rows = closed_loop(maps, trials=trials, steps=steps, error=args.error)
     command = "python benchmarks/quality.py " + " ".join(argv if argv is not None else sys.argv[1:])
     args.out.mkdir(parents=True, exist_ok=True)
+    note = ""
     if args.loop_from:
-        command += (
-            " (the closed-loop rows by this script's closed_loop(), run as separate "
-            "processes per map and merged with --loop-from)"
+        note = (
+            " The closed-loop rows by this script's closed_loop() with the same "
+            "arguments, run as one process per map and merged with --loop-from, which "
+            "gives the same numbers as running without it."
         )
     text = markdown(
         rows,
         scenes,
         loop_rows,
         command=command.strip(),
+        note=note,
         frames=frames,
         trials=trials,
         steps=steps,
