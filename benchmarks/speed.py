@@ -53,6 +53,8 @@ OBSTACLE_PERIOD_M = 1.5
 CRF = 18
 CLIP_VERSION = 1
 
+NOTES_MARKER = "<!-- notes below are kept when speed.py rewrites this file -->"
+
 Gray = npt.NDArray[np.uint8]
 F64 = npt.NDArray[np.float64]
 
@@ -630,9 +632,15 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of the clips (cached) and the runs",
     )
     parser.add_argument("--no-memory", action="store_true", help="skip the peak-memory runs")
+    parser.add_argument("--note", default="", help="a line on the code measured, for the report")
     args = parser.parse_args(argv)
     command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
     started = machine()
+    import vpcli
+
+    started.append(("vpcli measured", f"{vpcli.__version__} from {Path(vpcli.__file__).parent}"))
+    if args.note:
+        started.append(("code", args.note))
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -661,7 +669,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    (out / "benchmarks-speed.md").write_text(text, encoding="utf-8")
+    md = out / "benchmarks-speed.md"
+    if md.is_file():  # keep the hand-written notes below the marker
+        old = md.read_text(encoding="utf-8")
+        if NOTES_MARKER in old:
+            text += "\n" + old[old.index(NOTES_MARKER) :]
+    md.write_text(text, encoding="utf-8")
     chart(rows, out / "benchmarks-speed.png")
     print(text)
     return 0
