@@ -50,8 +50,19 @@ def main() -> None:
     ap.add_argument("--heading-jitter-deg", type=float, default=15.0)
     ap.add_argument("--maps", nargs="*", default=list(MAPS))
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="pipeline parameter override (a number), repeatable",
+    )
     args = ap.parse_args()
-    params = sim_pipeline_params()
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        overrides[key] = float(value)
+    params = sim_pipeline_params().with_overrides(overrides)
     rows = []
     for name in args.maps:
         env = load_map(Path("sample_data/maps") / f"{name}.png")

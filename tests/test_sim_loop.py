@@ -202,3 +202,25 @@ def test_sample_maps_load() -> None:
         env = load_map(root / f"{name}.png")
         assert env.occupied.any() and (~env.occupied).mean() > 0.4
         assert clearance_map(env).at(env.start.x_m, env.start.y_m) > 0.5
+
+
+@pytest.mark.parametrize("fallback", ["keep", "rotate"])
+def test_fallback_without_a_command(fallback: str) -> None:
+    # a camera pitched 30 degrees up sees only the far background: no flow from translation
+    env = EnvMap(
+        name="sky",
+        occupied=np.zeros((200, 200), bool),
+        metres_per_pixel=0.5,
+        start=Pose(50.0, 50.0, 0.0),
+        camera=CameraParams(pitch_deg=-30.0),
+    )
+    params = sim_pipeline_params()
+    tm, rm = params.control.max_translation_m, params.control.max_rotation_rad
+    sim = SimParams(steps=3, fallback=fallback)  # type: ignore[arg-type]
+    recs = run_records(env, sim, params, rng=np.random.default_rng(0))
+    first = recs[1]
+    assert first.status in ("no_plane", "no_motion")
+    if fallback == "keep":
+        assert (first.translation_m, first.rotation_rad) == (tm, 0.0)  # the start step
+    else:
+        assert (first.translation_m, first.rotation_rad) == (0.0, rm)
