@@ -14,12 +14,14 @@ from rich.table import Table
 
 from vpcli.commands.common import command_errors
 from vpcli.commands.progress import progress_bar, progress_enabled
-from vpcli.config import load_params
+from vpcli.config import PipelineParams, load_params
 from vpcli.errors import UsageError
 from vpcli.sim.loop import SimParams, sim_pipeline_params
 from vpcli.sim.maps import load_map
-from vpcli.sim.session import SessionOptions, prepare, run_session
+from vpcli.sim.session import RecordingSink, SessionOptions, Sinks, prepare, run_session
 from vpcli.sim.trials import TrialResult
+from vpcli.sinks.csv_table import ControlCsvWriter
+from vpcli.sinks.rerun_rrd import RerunSink
 
 MAP = "Map and start (override the sidecar)"
 CAM = "Camera (override the sidecar)"
@@ -33,6 +35,15 @@ class FallbackChoice(str, Enum):
 
     keep = "keep"
     rotate = "rotate"
+
+
+def _open_rerun(path: Path, name: str, params: PipelineParams) -> RecordingSink:
+    """Open the Rerun sink with the top-down map view in its blueprint."""
+    return RerunSink(path, recording_name=name, params=params, top_down=True)
+
+
+SINKS = Sinks(control=ControlCsvWriter, recording=_open_rerun)
+"""The per-frame outputs of ``vpcli simulate``: analyze's CSV and Rerun sinks."""
 
 
 def parse_resolution(text: str | None) -> tuple[int, int] | None:
@@ -287,7 +298,9 @@ def simulate(
         enabled=progress_enabled(quiet),
         unit="steps",
     ) as advance:
-        results, summary = run_session(env, sim, params, folder, options, advance=advance)
+        results, summary = run_session(
+            env, sim, params, folder, options, sinks=SINKS, advance=advance
+        )
     if not quiet:
         _print_results(results, summary, folder)
 

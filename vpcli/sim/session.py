@@ -9,21 +9,24 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from contextlib import ExitStack
+from contextlib import AbstractContextManager, ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
+import rerun as rr
 
 from vpcli import __version__
 from vpcli.config import PipelineParams, params_to_toml
+from vpcli.core.records import FrameResult
 from vpcli.errors import OutputError
 from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_image, write_text
 from vpcli.sim.loop import SimParams, StepRecord, frame_timestamp_ns, run
 from vpcli.sim.maps import EnvMap, Pose, clearance_map
 from vpcli.sim.plot import draw_paths
 from vpcli.sim.render import Renderer
+from vpcli.sim.topdown import TopDownLogger
 from vpcli.sim.trials import TRIAL_COLUMNS, TrialResult, summarise, trial_result, trial_row
 
 TRAJECTORY_NAME = "trajectory.csv"
@@ -51,6 +54,37 @@ OUTPUT_NAMES: tuple[str, ...] = (
     TRIAL_DIR,
     SUMMARY_NAME,
 )
+
+
+class ResultSink(AbstractContextManager[Any], Protocol):
+    """A per-frame output of pipeline results (e.g. the control-series CSV)."""
+
+    def write(self, result: FrameResult) -> None:
+        """Write one result."""
+        ...
+
+
+class RecordingSink(ResultSink, Protocol):
+    """A Rerun output that also takes the simulator's own entities."""
+
+    @property
+    def recording(self) -> rr.RecordingStream:
+        """The recording stream."""
+        ...
+
+    def set_time(self, frame_index: int, timestamp_ns: int) -> None:
+        """Set the timelines for what is logged next."""
+        ...
+
+
+@dataclass(frozen=True)
+class Sinks:
+    """Factories of the per-frame outputs, given by the caller (the CLI wires vpcli.sinks)."""
+
+    control: Callable[[Path], ResultSink]
+    """Opens the control series at a path."""
+    recording: Callable[[Path, str, PipelineParams], RecordingSink] | None = None
+    """Opens a Rerun recording (path, recording name, parameters); None: none written."""
 
 
 @dataclass(frozen=True)
@@ -116,6 +150,7 @@ def run_session(
     folder: Path,
     options: SessionOptions,
     *,
+    sinks: Sinks,
     advance: Callable[[int], None] | None = None,
 ) -> tuple[list[TrialResult], dict[str, Any]]:
     """Run the trials, write every output, return the trial results and the summary."""
@@ -132,7 +167,17 @@ def run_session(
         start = jittered_start(env, options, start_rng)
         if i == 0:
             records = _first_trial(
-                env, sim, params, folder, options, start, loop_rng, renderer, clearance, advance
+                env,
+                sim,
+                params,
+                folder,
+                options,
+                start,
+                loop_rng,
+                renderer,
+                clearance,
+                sinks,
+                advance,
             )
         else:
             records = []
@@ -182,11 +227,10 @@ def _first_trial(
     rng: np.random.Generator,
     renderer: Renderer,
     clearance: Any,
+    sinks: Sinks,
     advance: Callable[[int], None] | None,
 ) -> list[StepRecord]:
     """Run trial 0 with every per-frame output."""
-    from vpcli.sinks.csv_table import ControlCsvWriter
-
     write_text(
         folder / PARAMS_NAME,
         params_to_toml(params, header=f"vpcli {__version__} simulate: pipeline parameters"),
@@ -203,20 +247,12 @@ def _first_trial(
             else None
         )
         masks = stack.enter_context(MaskWriter(folder / MASKS_NAME)) if options.video else None
-        control = stack.enter_context(ControlCsvWriter(folder / CONTROL_NAME))
-        rrd = None
-        top = None
-        if options.rrd:
-            from vpcli.sim.topdown import TopDownLogger
-            from vpcli.sinks.rerun_rrd import RerunSink
-
+        control = stack.enter_context(sinks.control(folder / CONTROL_NAME))
+        rrd: RecordingSink | None = None
+        top: TopDownLogger | None = None
+        if options.rrd and sinks.recording is not None:
             rrd = stack.enter_context(
-                RerunSink(
-                    folder / RRD_NAME,
-                    recording_name=f"simulate {env.name}",
-                    params=params,
-                    top_down=True,
-                )
+                sinks.recording(folder / RRD_NAME, f"simulate {env.name}", params)
             )
             top = TopDownLogger(rrd.recording, env, radius_m=sim.robot_radius_m)
         for step in run(
