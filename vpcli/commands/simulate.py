@@ -72,7 +72,7 @@ def simulate(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", "-o", help="Output folder [default: runs/sim-<map name>].", rich_help_panel=OUT
+            "--out", "-o", help="Output folder (default runs/sim-<map name>).", rich_help_panel=OUT
         ),
     ] = None,
     force: Annotated[
@@ -109,7 +109,7 @@ def simulate(
         float | None,
         typer.Option(
             "--max-translation",
-            help="Tm, metres per step [default: 0.05].",
+            help="Tm, metres per step (default 0.05).",
             rich_help_panel=ROBOT,
             show_default=False,
         ),
@@ -118,7 +118,7 @@ def simulate(
         float | None,
         typer.Option(
             "--max-rotation",
-            help="Rm, radians per step [default: 0.025].",
+            help="Rm, radians per step (default 0.025).",
             rich_help_panel=ROBOT,
             show_default=False,
         ),
@@ -213,7 +213,7 @@ def simulate(
         float | None,
         typer.Option(
             "--camera-height",
-            help="Camera height in metres [default: 0.4].",
+            help="Camera height in metres (default 0.4).",
             rich_help_panel=CAM,
             show_default=False,
         ),
@@ -222,7 +222,7 @@ def simulate(
         float | None,
         typer.Option(
             "--camera-pitch-deg",
-            help="Downward pitch in degrees [default: 28].",
+            help="Downward pitch in degrees (default 28).",
             rich_help_panel=CAM,
             show_default=False,
         ),
@@ -231,7 +231,7 @@ def simulate(
         float | None,
         typer.Option(
             "--focal-px",
-            help="Focal length in pixels [default: 300].",
+            help="Focal length in pixels (default 300).",
             rich_help_panel=CAM,
             show_default=False,
         ),
@@ -240,7 +240,7 @@ def simulate(
         str | None,
         typer.Option(
             "--resolution",
-            help="Image size WIDTHxHEIGHT [default: 320x240].",
+            help="Image size WIDTHxHEIGHT (default 320x240).",
             rich_help_panel=CAM,
             show_default=False,
         ),
