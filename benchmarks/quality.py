@@ -486,6 +486,11 @@ def evaluate_settings(
     return rows
 
 
+def _cell(text: str) -> str:
+    """Escape the pipes of a Markdown table cell."""
+    return text.replace("|", "\\|")
+
+
 def markdown(
     rows: Sequence[dict[str, Any]],
     scenes: Sequence[Scene],
@@ -537,7 +542,7 @@ def markdown(
     ]
     for r in rows:
         out.append(
-            f"| {r['setting']} | {r['mean_iou']:.3f} | {r['worst_scene']} "
+            f"| {_cell(r['setting'])} | {r['mean_iou']:.3f} | {r['worst_scene']} "
             f"({r['worst_scene_iou']:.3f}) | {r['turn_right']}/{r['turn_frames']} "
             f"({r['turn_accuracy']:.1%}) | {r['no_plane_frames']} | {r['fps']:.0f} |"
         )
@@ -552,7 +557,7 @@ def markdown(
     ]
     for r in rows:
         cells = " | ".join(f"{r['scenes'][s.name]['mean_iou']:.3f}" for s in scenes)
-        out.append(f"| {r['setting']} | {cells} |")
+        out.append(f"| {_cell(r['setting'])} | {cells} |")
     out += EXPLORATION.splitlines()
     if loop_rows:
         out += [
@@ -589,15 +594,20 @@ scale 0.5); mean IoU / worst scene / turn right:
 | none (the previous defaults) | 0.903 | 0.805 | 91.0 % |
 | repulsive weight 2, 4, 8, 16; attractive weight 0 | 0.903 | 0.805 | 87-89 % |
 | backward flow (t to t-1) | 0.933 | 0.872 | 92.9 % |
-| backward + tolerance 0.3 px | 0.940 | 0.873 | 92.9 % |
+| backward + tolerance 0.3 px | 0.944 | 0.891 | 93.6 % |
 | backward + 0.3 px + 0.15 \\|u\\| | 0.940 | 0.887 | 96.8 % |
 | backward + 0.3 px + 0.2 \\|u\\| | 0.936 | 0.886 | 96.8 % |
-| backward + RANSAC threshold ratio 1.0 | 0.924 | 0.852 | 94.2 % |
-| backward + clean_px 4 / sigma 6 / sigma 24 | 0.929 | 0.86 | 91.7-92.9 % |
-| backward + scale 1 | 0.946 | 0.885 | 95.5 % (51 frames/s) |
+| backward + 0.4 px + 0.15 \\|u\\| | 0.934 | 0.879 | 95.5 % |
+| backward + 0.3 px + RANSAC threshold ratio 1.0 | 0.941 | 0.886 | 95.5 % |
+| approx. backward (*) + RANSAC threshold ratio 1.0 | 0.924 | 0.852 | 94.2 % |
+| approx. backward (*) + clean_px 4 / sigma 6 / sigma 24 | 0.929 | 0.86 | 91.7-92.9 % |
+| approx. backward (*) + scale 1 | 0.946 | 0.885 | 95.5 % (51 frames/s) |
 | 0.3 px + 0.15 \\|u\\| (forward, the new default) | 0.921 | 0.841 | 93.6 % |
 | ... + fill_unseen | 0.937 | 0.888 | 96.8 % |
 | ... + RANSAC 1.0 / 0.2 \\|u\\| / sigma 24 / clean 4 | 0.919-0.927 | 0.83-0.86 | 91.7-95.5 % |
+
+(*) measured with a first prototype of backward flow (the t to t-1 flow negated and used as
+forward flow), before the exact version in `vpcli/core/refine.py`.
 
 Backward flow and `fill_unseen` both remove the false obstacle band along the bottom edge
 (pixels whose floor leaves the image, so their flow cannot be measured). They stay off by
