@@ -188,3 +188,14 @@ def test_bad_inputs_give_one_line_errors(sim_run: Path, tmp_path: Path) -> None:
 def test_without_truth_the_run_folder_needs_masks(sim_run: Path) -> None:
     result = runner.invoke(app, ["evaluate", str(sim_run / "an")])
     assert result.exit_code == 2 and "--truth" in result.stderr
+
+
+def test_truth_is_cropped_to_the_analysis_region_of_interest(sim_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "roi"
+    args = ["analyze", str(sim_run / "camera.mp4"), "--layers", "--no-rrd", "-q", "-o", str(out)]
+    assert runner.invoke(app, [*args, "--roi", "0,120,320,120"]).exit_code == 0
+    report = evaluate_json(str(out), "--truth", str(sim_run / "masks"))
+    summary = report["summary"]
+    assert isinstance(summary, dict) and report["matched"] == 11
+    # the bottom half is nearly all floor: a truth not cropped would score far lower
+    assert summary["mean_precision"] > 0.95
