@@ -89,7 +89,7 @@ def analyze(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", "-o", help="Output folder [default: runs/<input name>].", rich_help_panel=OUT
+            "--out", "-o", help="Output folder (default: runs/<input name>).", rich_help_panel=OUT
         ),
     ] = None,
     force: Annotated[
@@ -123,7 +123,7 @@ def analyze(
         str | None,
         typer.Option(
             "--topic",
-            help="Image topic of an MCAP log [default: the only one].",
+            help="Image topic of an MCAP log (default: the only one).",
             rich_help_panel=INP,
         ),
     ] = None,
@@ -166,7 +166,7 @@ def analyze(
         FlowChoice | None,
         typer.Option(
             "--flow",
-            help=f"Optical flow back end [default: {_D.flow.method}].",
+            help=f"Optical flow back end (default: {_D.flow.method}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -174,7 +174,7 @@ def analyze(
         PresetChoice | None,
         typer.Option(
             "--dis-preset",
-            help=f"DIS preset [default: {_D.flow.dis_preset}].",
+            help=f"DIS preset (default: {_D.flow.dis_preset}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -182,7 +182,7 @@ def analyze(
         ModelChoice | None,
         typer.Option(
             "--model",
-            help=f"Planar motion model [default: {_D.plane.model}].",
+            help=f"Planar motion model (default: {_D.plane.model}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -191,7 +191,7 @@ def analyze(
         typer.Option(
             "--tolerance",
             help=f"Plane tolerance, pixels of the processed image "
-            f"[default: {_D.plane.tolerance_px}].",
+            f"(default: {_D.plane.tolerance_px}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -200,7 +200,7 @@ def analyze(
         typer.Option(
             "--tolerance-rel",
             help=f"Extra tolerance relative to the planar flow magnitude "
-            f"[default: {_D.plane.tolerance_rel}].",
+            f"(default: {_D.plane.tolerance_rel}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -209,7 +209,7 @@ def analyze(
         typer.Option(
             "--min-plane",
             help=f"Least fraction of the image the plane must cover "
-            f"[default: {_D.plane.min_fraction}].",
+            f"(default: {_D.plane.min_fraction}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -217,7 +217,7 @@ def analyze(
         int | None,
         typer.Option(
             "--ransac-iterations",
-            help=f"RANSAC iterations [default: {_D.plane.ransac_iterations}].",
+            help=f"RANSAC iterations (default: {_D.plane.ransac_iterations}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -225,7 +225,7 @@ def analyze(
         int | None,
         typer.Option(
             "--seed",
-            help=f"Seed of the robust fit [default: {_D.plane.seed}].",
+            help=f"Seed of the robust fit (default: {_D.plane.seed}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -234,7 +234,7 @@ def analyze(
         typer.Option(
             "--sigma",
             help=f"Gaussian sigma of the plane before the gradient, pixels "
-            f"[default: {_D.field.sigma_px}].",
+            f"(default: {_D.field.sigma_px}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -242,7 +242,7 @@ def analyze(
         float | None,
         typer.Option(
             "--repulsive-weight",
-            help=f"Weight of the gradient field [default: {_D.field.repulsive_weight}].",
+            help=f"Weight of the gradient field (default: {_D.field.repulsive_weight}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -250,7 +250,7 @@ def analyze(
         float | None,
         typer.Option(
             "--attractive-weight",
-            help=f"Weight of the planar flow [default: {_D.field.attractive_weight}].",
+            help=f"Weight of the planar flow (default: {_D.field.attractive_weight}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -259,7 +259,7 @@ def analyze(
         typer.Option(
             "--tm",
             help=f"Tm, largest translation per frame, metres "
-            f"[default: {_D.control.max_translation_m}].",
+            f"(default: {_D.control.max_translation_m}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -268,7 +268,7 @@ def analyze(
         typer.Option(
             "--rm",
             help=f"Rm, largest rotation per frame, radians "
-            f"[default: {_D.control.max_rotation_rad}].",
+            f"(default: {_D.control.max_rotation_rad}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
@@ -276,7 +276,7 @@ def analyze(
         float | None,
         typer.Option(
             "--scale",
-            help=f"Processing scale of the frames [default: {_D.frames.scale}].",
+            help=f"Processing scale of the frames (default: {_D.frames.scale}).",
             rich_help_panel=PIPE,
         ),
     ] = None,
