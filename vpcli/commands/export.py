@@ -37,7 +37,7 @@ def export(
     ],
     output: Annotated[
         Path | None,
-        typer.Option("--output", "-o", help="CSV file to write [default: standard output]."),
+        typer.Option("--output", "-o", help="CSV file to write (default: standard output)."),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing CSV.")] = False,
 ) -> None:
