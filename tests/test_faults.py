@@ -370,3 +370,74 @@ def test_signal_finalises_every_output(
     assert summary["stopped_early"] is True
     assert ("SIGINT" if sig == signal.SIGINT else "SIGTERM") in summary["stop_reason"]
     assert "stopped early" in stdout
+
+
+# --- MCAP logs through the CLI ----------------------------------------------------------------
+
+
+def _drive_log(path: Path, n: int = 30, *, chunk_size: int = 16 * 1024) -> Path:
+    from mcap.writer import CompressionType
+
+    from tests import mcap_fixtures as fx
+
+    frames = [cv2.cvtColor(f, cv2.COLOR_GRAY2RGB) for f in drive_frames(n, width=160, height=120)]
+    return fx.write_ros2(
+        path,
+        [fx.raw_payload(f, "rgb8") for f in frames],
+        chunk_size=chunk_size,
+        compression=CompressionType.NONE,
+    )
+
+
+def test_truncated_mcap_is_analysed_to_the_last_chunk(tmp_path: Path) -> None:
+    from tests import mcap_fixtures as fx
+
+    cut = fx.truncate(_drive_log(tmp_path / "drive.mcap"), 0.6)
+    out = tmp_path / "o"
+    result = invoke("analyze", str(cut), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    assert "truncated" in result.output
+    rows = assert_valid_outputs(out)
+    assert 5 <= len(rows) < 29
+
+
+def test_mcap_with_a_corrupted_chunk_crc(tmp_path: Path) -> None:
+    log = _drive_log(tmp_path / "crc.mcap", chunk_size=8 * 1024)
+    data = bytearray(log.read_bytes())
+    data[len(data) * 2 // 3] ^= 0xFF
+    log.write_bytes(bytes(data))
+    out = tmp_path / "o"
+    result = invoke("analyze", str(log), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    assert "CRC" in result.output
+    assert len(assert_valid_outputs(out)) >= 5
+    strict = invoke("analyze", str(log), "-o", str(tmp_path / "s"), "--strict")
+    assert strict.exit_code == 1
+    assert len(error_lines(strict.output)) == 1 and "Traceback" not in strict.output
+    assert_valid_outputs(tmp_path / "s")
+
+
+def test_mcap_image_shorter_than_declared(tmp_path: Path) -> None:
+    from tests import mcap_fixtures as fx
+
+    frames = [cv2.cvtColor(f, cv2.COLOR_GRAY2RGB) for f in drive_frames(6, width=160, height=120)]
+    payloads = [fx.raw_payload(f, "rgb8") for f in frames]
+    payloads[3] = fx.Payload(data=b"\x00" * 100, width=160, height=120, step=480, encoding="rgb8")
+    out = tmp_path / "o"
+    result = invoke(
+        "analyze", str(fx.write_ros2(tmp_path / "short.mcap", payloads)), "-o", str(out)
+    )
+    assert result.exit_code == 0, result.output
+    assert "1 undecodable" in result.output
+    rows = assert_valid_outputs(out)
+    # the pair spans the skipped frame: 2 -> 4
+    assert [int(r["frame"]) for r in rows] == [1, 2, 4, 5]
+
+
+def test_mcap_without_images_lists_its_topics(tmp_path: Path) -> None:
+    from tests import mcap_fixtures as fx
+
+    log = fx.write_no_images(tmp_path / "chatter.mcap")
+    result = invoke("analyze", str(log), "-o", str(tmp_path / "o"))
+    assert_one_line_error(result, 1, "no image topic")
+    assert not (tmp_path / "o").exists()
