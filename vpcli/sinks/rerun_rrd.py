@@ -23,6 +23,7 @@ import rerun.blueprint as rrb
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.core.records import FloatArray, FrameResult, Layers, Status
 from vpcli.errors import OutputError
+from vpcli.sinks.files import part_path, publish
 
 APPLICATION_ID = "vpcli"
 """Rerun application id of every vpcli recording."""
@@ -107,7 +108,7 @@ class RerunSink:
     ) -> None:
         """Open ``<path>.part`` for writing and log the static parts and the blueprint."""
         self.path = Path(path)
-        self.part_path = self.path.with_name(self.path.name + ".part")
+        self.part_path = part_path(self.path)
         self.params = params
         self.top_down = top_down
         self.field_scale = params.field.grid_step_px / FIELD_ARROW_UNITS_PER_STEP
@@ -207,7 +208,7 @@ class RerunSink:
                 self._rec.flush(timeout_sec=_FLUSH_TIMEOUT_S)
             finally:
                 self._rec.disconnect()  # closes the file sink: writes the footer
-            self.part_path.replace(self.path)
+            publish(self.path)
         except Exception as exc:
             raise OutputError(f"cannot write {self.path}: {exc}") from None
 
