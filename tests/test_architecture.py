@@ -1,0 +1,46 @@
+"""The dependency direction of the package, checked by parsing imports."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "vpcli"
+
+# layer -> the vpcli modules it may import (prefixes)
+ALLOWED = {
+    "core": ("vpcli.core", "vpcli.config", "vpcli.errors"),
+    "sources": ("vpcli.sources", "vpcli.core", "vpcli.config", "vpcli.errors"),
+    "sinks": ("vpcli.sinks", "vpcli.core", "vpcli.config", "vpcli.errors"),
+    "sim": ("vpcli.sim", "vpcli.core", "vpcli.config", "vpcli.errors"),
+}
+FORBIDDEN_THIRD_PARTY = {
+    "core": ("mcap", "rerun", "typer", "av", "rich", "foxglove_schemas_protobuf"),
+}
+
+
+def imports_of(path: Path) -> set[str]:
+    """Return the absolute module names a file imports."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def test_layer_imports_only_what_it_may(layer: str) -> None:
+    bad = []
+    for file in sorted((PACKAGE / layer).rglob("*.py")):
+        for name in imports_of(file):
+            if name.startswith("vpcli."):  # the package root (__version__) is fine anywhere
+                if not any(name == a or name.startswith(a + ".") for a in ALLOWED[layer]):
+                    bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
+            top = name.split(".")[0]
+            if top in FORBIDDEN_THIRD_PARTY.get(layer, ()):
+                bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
+    assert not bad, "\n".join(bad)
