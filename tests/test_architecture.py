@@ -37,9 +37,10 @@ def test_layer_imports_only_what_it_may(layer: str) -> None:
     bad = []
     for file in sorted((PACKAGE / layer).rglob("*.py")):
         for name in imports_of(file):
-            if name.startswith("vpcli."):  # the package root (__version__) is fine anywhere
-                if not any(name == a or name.startswith(a + ".") for a in ALLOWED[layer]):
-                    bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
+            # the package root itself (for __version__) is fine anywhere
+            allowed = any(name == a or name.startswith(a + ".") for a in ALLOWED[layer])
+            if name.startswith("vpcli.") and not allowed:
+                bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
             top = name.split(".")[0]
             if top in FORBIDDEN_THIRD_PARTY.get(layer, ()):
                 bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
