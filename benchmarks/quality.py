@@ -67,6 +67,7 @@ def paper_overrides() -> dict[str, object]:
 PREVIOUS_DEFAULTS: dict[str, object] = {
     "plane.tolerance_px": 0.5,
     "plane.tolerance_rel": 0.1,
+    "plane.fill_unseen": False,
 }
 """The defaults before this benchmark chose them (for the before/after rows)."""
 
@@ -262,12 +263,12 @@ def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
 def settings() -> dict[str, dict[str, object]]:
     """Return the settings compared: defaults, each model x flow, the paper's method."""
     out: dict[str, dict[str, object]] = {"defaults": {}}
-    out["previous defaults (0.5 px + 0.1 |u|)"] = dict(PREVIOUS_DEFAULTS)
-    out["defaults + fill_unseen"] = {"plane.fill_unseen": True}
+    out["previous defaults (0.5 px + 0.1 |u|, no fill_unseen)"] = dict(PREVIOUS_DEFAULTS)
+    out["defaults without fill_unseen"] = {"plane.fill_unseen": False}
     out["defaults + backward flow"] = {"flow.direction": "backward"}
-    out["defaults + backward + fill_unseen"] = {
+    out["defaults + backward, no fill_unseen"] = {
         "flow.direction": "backward",
-        "plane.fill_unseen": True,
+        "plane.fill_unseen": False,
     }
     out["defaults at scale 1"] = {"frames.scale": 1.0}
     for model in MODELS:
@@ -610,12 +611,17 @@ scale 0.5); mean IoU / worst scene / turn right:
 forward flow), before the exact version in `vpcli/core/refine.py`.
 
 Backward flow and `fill_unseen` both remove the false obstacle band along the bottom edge
-(pixels whose floor leaves the image, so their flow cannot be measured). They stay off by
-default because the closed loop, as the simulator is tuned (repulsive weight 8), relies on
-that band as a constant forward push: without it the robot's rotations saturate at Rm and
-it drifts in an open room (`tests/test_sim_loop.py` fails), and backward flow moves the
-band to the top edge, where it pushes the robot backwards. The tolerance change does not
-reach the closed loop (the simulator sets its own tolerance).
+(pixels whose floor leaves the image, so their flow cannot be measured). `fill_unseen` is
+on by default since 2026-12-12 (issue 5). Before that the closed loop, as the simulator
+was tuned (repulsive weight 12), relied on that band as a constant forward push: with
+`fill_unseen` on, the robot's rotations saturated at Rm and it drifted in an open room
+(`tests/test_sim_loop.py` failed). The simulator's repulsive weight is now 3, so the
+forward push comes from the attractive term -u-hat, as in the paper (screened on the
+corridor with 20 % errors, 10 trials x 300 steps: weight 1 0/3 (3 trials), 2 5/10,
+3 10/10, 4 10/10, 6 4/10; 50 trials: 3 49/50, 4 46/50; a larger Rm, 0.05 or 0.1, made
+the robot spin on the spot, 0.2-0.7 m in 30 s, so it stays 0.025). Backward flow moves
+the band to the top edge, where it pushes the robot backwards; it stays off. The
+tolerance change does not reach the closed loop (the simulator sets its own tolerance).
 """
 
 

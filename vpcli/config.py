@@ -83,7 +83,7 @@ class PlaneParams:
     seed: int = 0
     fit_step_px: int = 8
     clean_px: int = 2
-    fill_unseen: bool = False
+    fill_unseen: bool = True
 
     def validate(self) -> None:
         """Raise UsageError on an out-of-range value."""

@@ -28,7 +28,7 @@ FALLBACKS: tuple[str, ...] = ("keep", "rotate")
 SIM_OVERRIDES: dict[str, object] = {
     "control.max_translation_m": 0.05,
     "control.max_rotation_rad": 0.025,
-    "field.repulsive_weight": 12.0,
+    "field.repulsive_weight": 3.0,
     "plane.tolerance_px": 0.3,
     "plane.tolerance_rel": 0.05,
     "frames.scale": 0.5,
