@@ -34,6 +34,11 @@ class DecodeError(InputError):
 class OutputError(VpcliError):
     """Results cannot be written."""
 
+    @classmethod
+    def cannot_write(cls, path: object, exc: OSError) -> OutputError:
+        """Return the error for an OS failure writing ``path`` (its reason, not errno)."""
+        return cls(f"cannot write {path}: {exc.strerror or exc}")
+
 
 class Interrupted(VpcliError):
     """The run was stopped by a signal; outputs were finalised."""

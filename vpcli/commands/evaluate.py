@@ -320,7 +320,7 @@ def _write_png(path: Path, image: np.ndarray) -> None:
     try:
         path.write_bytes(data.tobytes())
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise OutputError.cannot_write(path, exc) from None
 
 
 def _default_truth(analysis: Path, mcap: Path) -> Path:

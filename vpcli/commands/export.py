@@ -65,4 +65,4 @@ def write_stream(path: Path, text: str) -> None:
         with path.open("w", encoding="utf-8") as f:
             f.write(text)
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise OutputError.cannot_write(path, exc) from None

@@ -90,7 +90,7 @@ def write_text_atomic(path: Path, text: str) -> None:
         part_path(path).write_text(text, encoding="utf-8")
         publish(path)
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise OutputError.cannot_write(path, exc) from None
 
 
 def write_params(path: Path, params: PipelineParams, *, header: str) -> None:

@@ -48,7 +48,7 @@ def write_text(path: Path, text: str) -> None:
     try:
         path.write_text(text, encoding="utf-8")
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise OutputError.cannot_write(path, exc) from None
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -142,7 +142,7 @@ class MaskWriter:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.folder}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.folder, exc) from None
         return self
 
     def write(self, mask: ImageU8, frame_index: int, timestamp_ns: int) -> None:

@@ -47,7 +47,7 @@ class ControlCsvWriter:
             self._file = part_path(self.path).open("w", encoding="utf-8", newline="")
             self._rows = CsvRowWriter(self._file)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
         return self
 
     def write(self, result: FrameResult) -> None:
@@ -57,7 +57,7 @@ class ControlCsvWriter:
             self._rows.write_row(control_row(result))
             self._file.flush()
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
         self.rows += 1
 
     def close(self) -> None:
@@ -69,7 +69,7 @@ class ControlCsvWriter:
             f.close()
             publish(self.path)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
 
     def __exit__(
         self,

@@ -80,7 +80,7 @@ class McapSink:
                 w.add_metadata(METADATA_NAME, dict(self.metadata))
             self._writer = w
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
         return self
 
     def write(self, result: FrameResult) -> None:
@@ -106,7 +106,7 @@ class McapSink:
                     sequence=self._seq,
                 )
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
         self._seq += 1
 
     def close(self) -> None:
@@ -120,7 +120,7 @@ class McapSink:
             f.close()
             publish(self.path)
         except OSError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError.cannot_write(self.path, exc) from None
 
     def __exit__(
         self,
