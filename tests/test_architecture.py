@@ -13,8 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "vpcli"
 ALLOWED = {
     "core": ("vpcli.core", "vpcli.config", "vpcli.errors"),
     "sources": ("vpcli.sources", "vpcli.core", "vpcli.config", "vpcli.errors"),
-    "sinks": ("vpcli.sinks", "vpcli.core", "vpcli.config", "vpcli.errors"),
-    "sim": ("vpcli.sim", "vpcli.core", "vpcli.config", "vpcli.errors"),
+    "sinks": ("vpcli.sinks", "vpcli.core", "vpcli.config", "vpcli.errors", "vpcli.files"),
+    "sim": ("vpcli.sim", "vpcli.core", "vpcli.config", "vpcli.errors", "vpcli.files"),
 }
 FORBIDDEN_THIRD_PARTY = {
     "core": ("mcap", "rerun", "typer", "av", "rich", "foxglove_schemas_protobuf"),

@@ -9,7 +9,7 @@ from typing import Any
 
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.errors import OutputError
-from vpcli.sinks.files import PART_SUFFIX, part_path, publish
+from vpcli.files import PART_SUFFIX, part_path, publish
 
 CSV_NAME = "analysis.csv"
 MCAP_NAME = "analysis.mcap"

@@ -14,6 +14,7 @@ import numpy as np
 
 from vpcli.core.records import ImageU8
 from vpcli.errors import OutputError
+from vpcli.files import part_path, publish
 from vpcli.sim.loop import StepRecord
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
@@ -44,9 +45,10 @@ def trajectory_csv(records: Sequence[StepRecord]) -> str:
 
 
 def write_text(path: Path, text: str) -> None:
-    """Write a text file, translating OS errors."""
+    """Write a text file under its ``.part`` name, then move it into place."""
     try:
-        path.write_text(text, encoding="utf-8")
+        part_path(path).write_text(text, encoding="utf-8")
+        publish(path)
     except OSError as exc:
         raise OutputError.cannot_write(path, exc) from None
 
@@ -62,7 +64,10 @@ def write_image(path: Path, image: np.ndarray) -> None:
 
 
 class VideoWriter:
-    """Writes gray frames as H.264 (libx264, yuv420p) mp4 with pts = frame index * dt."""
+    """Writes gray frames as H.264 (libx264, yuv420p) mp4 with pts = frame index * dt.
+
+    The file is ``<path>.part`` until ``close`` has written its index.
+    """
 
     def __init__(self, path: Path, *, dt_s: float, crf: int = 21) -> None:
         self.path = path
@@ -77,7 +82,7 @@ class VideoWriter:
     def __enter__(self) -> VideoWriter:
         """Open the container."""
         try:
-            self._container = av.open(str(self.path), mode="w")
+            self._container = av.open(str(part_path(self.path)), mode="w", format="mp4")
         except (OSError, av.FFmpegError) as exc:
             raise OutputError(f"cannot write {self.path}: {exc}") from None
         return self
@@ -117,8 +122,11 @@ class VideoWriter:
                 for packet in self._stream.encode(None):
                     container.mux(packet)
             container.close()
+            publish(self.path)
         except av.FFmpegError as exc:
             raise OutputError(f"cannot write {self.path}: {exc}") from None
+        except OSError as exc:
+            raise OutputError.cannot_write(self.path, exc) from None
 
     def __exit__(
         self,

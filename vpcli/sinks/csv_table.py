@@ -8,8 +8,8 @@ from typing import IO, Any
 
 from vpcli.core.records import FrameResult
 from vpcli.errors import OutputError
+from vpcli.files import part_path, publish
 from vpcli.sinks.control_series import COLUMNS, control_row, format_value
-from vpcli.sinks.files import part_path, publish
 
 
 def format_row(row: dict[str, Any]) -> str:

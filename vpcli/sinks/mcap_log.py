@@ -21,8 +21,8 @@ import numpy as np
 from vpcli import __version__
 from vpcli.core.records import FrameResult, ImageU8
 from vpcli.errors import OutputError
+from vpcli.files import part_path, publish
 from vpcli.sinks.control_series import JSON_SCHEMA, control_row
-from vpcli.sinks.files import part_path, publish
 
 CONTROL_TOPIC = "/vp/control"
 PLANE_TOPIC = "/vp/dominant_plane"

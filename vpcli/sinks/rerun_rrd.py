@@ -23,7 +23,7 @@ import rerun.blueprint as rrb
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.core.records import FloatArray, FrameResult, Layers, Status
 from vpcli.errors import OutputError
-from vpcli.sinks.files import part_path, publish
+from vpcli.files import part_path, publish
 
 APPLICATION_ID = "vpcli"
 """Rerun application id of every vpcli recording."""

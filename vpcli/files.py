@@ -1,4 +1,4 @@
-"""Writing files under a temporary name and moving them into place once complete."""
+"""Writing files under a temporary name (``.part``) and moving them into place once complete."""
 
 from __future__ import annotations
 
