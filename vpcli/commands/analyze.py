@@ -10,7 +10,13 @@ from typing import Annotated, Any
 import typer
 
 from vpcli import __version__
-from vpcli.commands.common import command_errors
+from vpcli.commands.common import (
+    OUTPUTS_PANEL,
+    ForceOption,
+    QuietOption,
+    RrdOption,
+    command_errors,
+)
 from vpcli.commands.outputs import RunFolder, prepare_folder, write_params, write_summary
 from vpcli.commands.progress import progress_bar, progress_enabled
 from vpcli.config import PipelineParams, load_params
@@ -53,7 +59,7 @@ class TimeChoice(str, Enum):
 PIPE = "Pipeline (override --config)"
 _D = PipelineParams()
 SEL = "Frame selection"
-OUT = "Outputs"
+OUT = OUTPUTS_PANEL
 INP = "Input"
 
 
@@ -92,9 +98,7 @@ def analyze(
             "--out", "-o", help="Output folder (default: runs/<input name>).", rich_help_panel=OUT
         ),
     ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUT)
-    ] = False,
+    force: ForceOption = False,
     layers: Annotated[
         bool,
         typer.Option(
@@ -103,13 +107,8 @@ def analyze(
             rich_help_panel=OUT,
         ),
     ] = False,
-    rrd: Annotated[
-        bool,
-        typer.Option("--rrd/--no-rrd", help="Write the Rerun recording.", rich_help_panel=OUT),
-    ] = True,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")
-    ] = False,
+    rrd: RrdOption = True,
+    quiet: QuietOption = False,
     config: Annotated[
         Path | None, typer.Option("--config", "-c", help="TOML file of pipeline parameters.")
     ] = None,

@@ -7,7 +7,7 @@ import logging
 import os
 import sys
 from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+from typing import Annotated, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
@@ -24,6 +24,19 @@ EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
 
 log = logging.getLogger("vpcli")
+
+OUTPUTS_PANEL = "Outputs"
+
+ForceOption = Annotated[
+    bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUTPUTS_PANEL)
+]
+RrdOption = Annotated[
+    bool,
+    typer.Option(
+        "--rrd/--no-rrd", help="Write the Rerun recording.", rich_help_panel=OUTPUTS_PANEL
+    ),
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")]
 
 
 def stderr_console() -> Console:

@@ -12,7 +12,13 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from vpcli.commands.common import command_errors
+from vpcli.commands.common import (
+    OUTPUTS_PANEL,
+    ForceOption,
+    QuietOption,
+    RrdOption,
+    command_errors,
+)
 from vpcli.commands.progress import progress_bar, progress_enabled
 from vpcli.config import PipelineParams, load_params
 from vpcli.errors import UsageError
@@ -27,7 +33,7 @@ MAP = "Map and start (override the sidecar)"
 CAM = "Camera (override the sidecar)"
 ROBOT = "Robot and loop"
 ERR = "Errors and trials"
-OUT = "Outputs"
+OUT = OUTPUTS_PANEL
 
 
 class FallbackChoice(str, Enum):
@@ -75,16 +81,9 @@ def simulate(
             "--out", "-o", help="Output folder (default runs/sim-<map name>).", rich_help_panel=OUT
         ),
     ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite existing results.", rich_help_panel=OUT)
-    ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")
-    ] = False,
-    rrd: Annotated[
-        bool,
-        typer.Option("--rrd/--no-rrd", help="Write the Rerun recording.", rich_help_panel=OUT),
-    ] = True,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
+    rrd: RrdOption = True,
     config: Annotated[
         Path | None,
         typer.Option(
