@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from fractions import Fraction
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import av
@@ -14,7 +13,7 @@ import numpy as np
 
 from vpcli.core.records import ImageU8
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import ClosedOnExit, part_path, publish
 from vpcli.sim.loop import StepRecord
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
@@ -63,7 +62,7 @@ def write_image(path: Path, image: np.ndarray) -> None:
         raise OutputError(f"cannot write {path}")
 
 
-class VideoWriter:
+class VideoWriter(ClosedOnExit):
     """Writes gray frames as H.264 (libx264, yuv420p) mp4 with pts = frame index * dt.
 
     The file is ``<path>.part`` until ``close`` has written its index.
@@ -128,17 +127,8 @@ class VideoWriter:
         except OSError as exc:
             raise OutputError.cannot_write(self.path, exc) from None
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close on any exit."""
-        self.close()
 
-
-class MaskWriter:
+class MaskWriter(ClosedOnExit):
     """Writes ground-truth masks as ``masks/<frame index:06d>.png`` plus ``index.csv``."""
 
     def __init__(self, folder: Path) -> None:
@@ -162,12 +152,3 @@ class MaskWriter:
     def close(self) -> None:
         """Write the index."""
         write_text(self.folder / "index.csv", "\n".join(self._rows) + "\n")
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Write the index on any exit."""
-        self.close()

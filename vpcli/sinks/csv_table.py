@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 from vpcli.core.records import FrameResult
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import ClosedOnExit, part_path, publish
 from vpcli.sinks.control_series import COLUMNS, control_row, format_value
 
 
@@ -32,7 +31,7 @@ class CsvRowWriter:
         self._stream.write(format_row(row))
 
 
-class ControlCsvWriter:
+class ControlCsvWriter(ClosedOnExit):
     """Context manager writing ``analysis.csv``; the file is complete after every row."""
 
     def __init__(self, path: Path) -> None:
@@ -70,12 +69,3 @@ class ControlCsvWriter:
             publish(self.path)
         except OSError as exc:
             raise OutputError.cannot_write(self.path, exc) from None
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close on any exit, also on errors and interrupts."""
-        self.close()

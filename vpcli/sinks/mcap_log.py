@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 import cv2
@@ -21,7 +20,7 @@ import numpy as np
 from vpcli import __version__
 from vpcli.core.records import FrameResult, ImageU8
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import ClosedOnExit, part_path, publish
 from vpcli.sinks.control_series import JSON_SCHEMA, control_row
 
 CONTROL_TOPIC = "/vp/control"
@@ -32,7 +31,7 @@ CHUNK_SIZE_BYTES = 64 * 1024
 METADATA_NAME = "vpcli"
 
 
-class McapSink:
+class McapSink(ClosedOnExit):
     """Context manager writing ``analysis.mcap``; the summary is written on every exit."""
 
     def __init__(
@@ -121,15 +120,6 @@ class McapSink:
             publish(self.path)
         except OSError as exc:
             raise OutputError.cannot_write(self.path, exc) from None
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Finalise on any exit, also on errors and interrupts."""
-        self.close()
 
 
 def read_control_rows(path: Path) -> list[dict[str, Any]]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import math
 from pathlib import Path
-from types import TracebackType
 
 import cv2
 import numpy as np
@@ -23,7 +22,7 @@ import rerun.blueprint as rrb
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.core.records import FloatArray, FrameResult, Layers, Status
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import ClosedOnExit, part_path, publish
 
 APPLICATION_ID = "vpcli"
 """Rerun application id of every vpcli recording."""
@@ -95,7 +94,7 @@ _SERIES: tuple[tuple[str, str, tuple[int, int, int]], ...] = (
 )
 
 
-class RerunSink:
+class RerunSink(ClosedOnExit):
     """Writes FrameResults with their layers to an ``.rrd`` file; a context manager."""
 
     def __init__(
@@ -135,15 +134,6 @@ class RerunSink:
     def __enter__(self) -> RerunSink:
         """Return the open sink."""
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Finalise the file, also when the block raised."""
-        self.close()
 
     @property
     def recording(self) -> rr.RecordingStream:
