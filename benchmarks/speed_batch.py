@@ -247,8 +247,8 @@ def section(
         " (CSV, MCAP, RRD) at default parameters. Every configuration runs as child processes",
         f"({repeats} repeats, interleaved; medians). CPU-seconds are those of the child processes"
         " (and, for Dask, of the scheduler and worker processes, read with psutil);",
-        f"utilisation = CPU-seconds / (wall x {cores} cores). **The machine was shared with other"
-        " sessions during the run**: load average (1 min) at the start of each measurement in the"
+        f"utilisation = CPU-seconds / (wall x {cores} cores). {_machine_state(loads[0])}:"
+        " load average (1 min) at the start of each measurement in the"
         " last column; 1/5/15-min load at the start of the section "
         + f"{loads[0]}, at its end {loads[1]}.",
         "",
@@ -381,3 +381,13 @@ def kept_section(text: str) -> str:
 
 
 __all__ = ["kept_section", "measure_batch", "splice"]
+
+
+def _machine_state(start_load: str) -> str:
+    """Say whether other work ran on the machine when the section started."""
+    one_minute = float(start_load.split("/")[0])
+    if one_minute < 1.0:
+        return (
+            "The machine was otherwise idle when the section started (the jobs' own load follows)"
+        )
+    return "**The machine was shared with other sessions during the run**"
