@@ -116,3 +116,47 @@ def make_flow(params: FlowParams) -> FlowEstimator:
     if params.method == "farneback":
         return FarnebackFlow(params)
     return GridLucasKanadeFlow(params)
+
+
+class GroundPrediction:
+    """A map x -> x + s(x) (H x - x): the predicted ground motion H where it is large.
+
+    ``s`` rises from 0 where H moves a pixel by at most ``start_px`` to 1 where it moves it by
+    ``full_px`` or more: small motions, which the flow follows by itself, are left alone,
+    so the flow of far objects is not drawn towards the ground's.
+    """
+
+    def __init__(self, matrix: np.ndarray, start_px: float, full_px: float) -> None:
+        self.matrix = matrix.astype(np.float64)
+        self.start_px = start_px
+        self.full_px = full_px
+
+    def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return the mapped coordinates of points (arrays that broadcast together)."""
+        m = self.matrix
+        den = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dx = (m[0, 0] * x + m[0, 1] * y + m[0, 2]) / den - x
+            dy = (m[1, 0] * x + m[1, 1] * y + m[1, 2]) / den - y
+        if self.full_px <= self.start_px:
+            s = np.where(np.hypot(dx, dy) > self.start_px, 1.0, 0.0)
+        else:
+            s = np.clip((np.hypot(dx, dy) - self.start_px) / (self.full_px - self.start_px), 0, 1)
+        return np.asarray(x + s * dx, np.float32), np.asarray(y + s * dy, np.float32)
+
+    def warp(self, image: ImageU8) -> ImageU8:
+        """Return ``image`` sampled at the mapped point of every pixel (edges replicated)."""
+        h, w = image.shape[:2]
+        xs = np.arange(w, dtype=np.float32)[None, :]
+        ys = np.arange(h, dtype=np.float32)[:, None]
+        mx, my = self(np.broadcast_to(xs, (h, w)), np.broadcast_to(ys, (h, w)))
+        out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return np.asarray(out, np.uint8)
+
+    def compose(self, residual: FloatArray) -> FloatArray:
+        """Return the flow x -> map(x + residual(x)) - x, to the unwarped image."""
+        h, w = residual.shape[:2]
+        xs = np.arange(w, dtype=np.float32)[None, :]
+        ys = np.arange(h, dtype=np.float32)[:, None]
+        mx, my = self(xs + residual[..., 0], ys + residual[..., 1])
+        return np.stack([mx - xs, my - ys], axis=-1).astype(np.float32)

@@ -18,7 +18,7 @@ from vpcli.core.confidence import (
     trusted_flow,
 )
 from vpcli.core.control import STOP, motion_command
-from vpcli.core.flow import FlowEstimator, make_flow
+from vpcli.core.flow import FlowEstimator, GroundPrediction, make_flow
 from vpcli.core.ground import (
     Candidate,
     Samples,
@@ -57,6 +57,12 @@ MIN_TRUSTED_SHARE = 0.02
 
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
+
+PREWARP = True
+"""Warp frame b by the previous ground motion before the flow (large displacements)."""
+
+START = 1.0
+FULL = 3.0
 
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
@@ -220,10 +226,17 @@ class Pipeline:
         # (every pixel of t has a source in t-1 under forward motion); see refine.py
         backward = p.flow.direction == "backward"
         a, b = (cur, prev) if backward else (prev, cur)
-        flow = self._flow(a, b)
         h, w = cur.shape
         tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
-        trusted_px = self._trusted(a, b, flow)
+        predicted = None
+        if PREWARP and p.ground.select != "largest" and self._prior is not None:
+            scale = self._tolerance_scale(w)
+            predicted = GroundPrediction(self._prior, START * scale, FULL * scale)
+        seen_b = b if predicted is None else predicted.warp(b)
+        flow = self._flow(a, seen_b)
+        trusted_px = self._trusted(a, seen_b, flow)
+        if predicted is not None:
+            flow = predicted.compose(flow)
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (

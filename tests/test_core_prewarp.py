@@ -1,0 +1,89 @@
+"""The flow of a frame pair after warping b by the predicted ground motion (core/flow.py)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from vpcli.config import FlowParams
+from vpcli.core.flow import GroundPrediction, make_flow
+from vpcli.core.plane import planar_flow_at
+
+H, W = 180, 240
+
+
+def _texture(seed: int = 0) -> np.ndarray:
+    """Return a smooth random texture (uint8), rich at several scales."""
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(size=(H, W)).astype(np.float32)
+    img = sum(cv2.GaussianBlur(noise, (0, 0), s) * s for s in (1.0, 3.0, 8.0))
+    img = (img - img.min()) / (img.max() - img.min()) * 255
+    return np.asarray(img, np.uint8)
+
+
+def _motion(dx: float, zoom: float) -> np.ndarray:
+    """Return a homography: a zoom about the image centre and a shift of dx pixels."""
+    c = np.array([[1, 0, W / 2], [0, 1, H / 2], [0, 0, 1]], float)
+    z = np.diag([zoom, zoom, 1.0])
+    t = np.array([[1, 0, dx], [0, 1, 0], [0, 0, 1]], float)
+    return t @ c @ z @ np.linalg.inv(c)
+
+
+def _full(matrix: np.ndarray) -> GroundPrediction:
+    """Return the prediction that applies the motion at every pixel."""
+    return GroundPrediction(matrix, 0.0, 0.0)
+
+
+def test_composing_a_zero_residual_gives_the_predicted_motion() -> None:
+    m = _motion(7.5, 1.04)
+    flow = _full(m).compose(np.zeros((H, W, 2), np.float32))
+    xs = np.arange(W, dtype=np.float32)[None, :]
+    ys = np.arange(H, dtype=np.float32)[:, None]
+    ux, uy = planar_flow_at(m, xs, ys)
+    assert np.allclose(flow[..., 0], ux, atol=1e-3)
+    assert np.allclose(flow[..., 1], uy, atol=1e-3)
+
+
+def test_warp_by_samples_the_image_at_the_mapped_points() -> None:
+    b = _texture()
+    m = _motion(10.0, 1.0)
+    warped = _full(m).warp(b)
+    assert np.array_equal(warped[:, : W - 12], b[:, 10 : W - 2])
+
+
+def test_small_predicted_motions_are_left_alone_and_large_ones_applied() -> None:
+    m = _motion(0.0, 1.05)  # a zoom: the motion grows from 0 at the centre outwards
+    pred = GroundPrediction(m, 2.0, 4.0)
+    flow = pred.compose(np.zeros((H, W, 2), np.float32))
+    xs = np.arange(W, dtype=np.float32)[None, :]
+    ys = np.arange(H, dtype=np.float32)[:, None]
+    ux, uy = planar_flow_at(m, xs, ys)
+    full = np.hypot(ux, uy)
+    got = np.hypot(flow[..., 0], flow[..., 1])
+    assert np.all(got[full <= 2.0] < 1e-4)
+    large = full >= 4.0
+    assert large.any() and np.allclose(got[large], full[large], atol=1e-3)
+    between = (full > 2.2) & (full < 3.8)
+    assert np.all((got[between] > 0) & (got[between] < full[between]))
+
+
+def test_prewarped_flow_recovers_a_large_motion_the_plain_flow_misses() -> None:
+    b = _texture(3)
+    truth = _motion(45.0, 1.08)
+    a = _full(truth).warp(b)  # a(x) = b(truth x): the flow from a to b is truth's
+    dis = make_flow(FlowParams())
+    xs = np.arange(W, dtype=np.float32)[None, :]
+    ys = np.arange(H, dtype=np.float32)[:, None]
+    ux, uy = planar_flow_at(truth, xs, ys)
+    inner = (slice(40, H - 40), slice(60, W - 60))
+
+    def error(flow: np.ndarray) -> float:
+        e = np.hypot(flow[..., 0] - ux, flow[..., 1] - uy)[inner]
+        return float(np.median(e))
+
+    plain = dis(a, b)
+    predicted = _motion(41.0, 1.06)  # a prediction a few pixels off
+    guess = _full(predicted)
+    composed = guess.compose(dis(a, guess.warp(b)))
+    assert error(composed) < 0.3
+    assert error(composed) < 0.5 * error(plain)
