@@ -188,3 +188,42 @@ def test_no_horizon_without_telling_inliers_above_the_region() -> None:
 
     near_only = np.array([float(y) for y in range(168, 240, 8) for _ in range(3)], np.float32)
     assert connected_top(near_only, start_px=160.0) is None
+
+
+def perspective_floor_frames(n: int, pitch_deg: float) -> list[np.ndarray]:
+    """320x240 frames of a floor seen in perspective, under a static far background.
+
+    The floor moves by ``floor_homography`` every frame; above its horizon the background
+    does not move, which near the horizon agrees with the floor's vanishing flow.
+    """
+    back = floor_homography(0.0, pitch_deg)
+    horizon = int(np.floor(true_horizon(pitch_deg)))
+    sky = texture(240, 320, seed=21)
+    frame = texture(240, 320, seed=22)
+    frames = []
+    for _ in range(n):
+        image = frame.copy()
+        image[: horizon + 1] = sky[: horizon + 1]
+        frames.append(image)
+        frame = cv2.warpPerspective(
+            frame, back, (320, 240), flags=cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REFLECT
+        )
+    return frames
+
+
+def test_nothing_beyond_the_grounds_vanishing_line_is_ground() -> None:
+    pitch = 10.0
+    frames = perspective_floor_frames(4, pitch)
+    horizon = true_horizon(pitch)  # row 67
+    # with every inlier counted as telling, the static background above the horizon, which
+    # agrees with the floor's vanishing flow there, is connected to the floor's inliers:
+    # only the floor's own vanishing line tells it apart
+    every = FULL.with_overrides({"ground.min_parallax_px": 0.0})
+    on = run(frames, every)[-1]
+    off = run(frames, every.with_overrides({"ground.horizon": False}))[-1]
+    assert on.status is Status.OK and on.layers is not None and off.layers is not None
+    above = slice(0, int(horizon) - 3)
+    below = slice(int(horizon) + 40, 240)
+    assert (off.layers.dominant_plane[above] > 0).mean() > 0.5
+    assert (on.layers.dominant_plane[above] > 0).mean() < 0.05
+    assert (on.layers.dominant_plane[below] > 0).mean() > 0.9

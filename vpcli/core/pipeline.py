@@ -229,7 +229,12 @@ class Pipeline:
         h, w = cur.shape
         tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
         predicted = None
-        if PREWARP and p.ground.select != "largest" and self._prior is not None:
+        if (
+            PREWARP
+            and p.ground.select != "largest"
+            and self._prior is not None
+            and self._misses == 0
+        ):
             scale = self._tolerance_scale(w)
             predicted = GroundPrediction(self._prior, START * scale, FULL * scale)
         seen_b = b if predicted is None else predicted.warp(b)
@@ -429,6 +434,10 @@ class Pipeline:
             if chosen.top_row_px is not None:
                 # each sample stands for its grid cell, which reaches half a step above it
                 top = chosen.top_row_px - 0.5 * p.plane.fit_step_px
+                # nor is anything beyond the plane's own horizon line
+                geo = chosen.horizon_row_px
+                if geo is not None and 0.0 <= geo < shape[0]:
+                    top = max(top, geo)
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
         else:
             self._misses += 1
