@@ -42,7 +42,7 @@ from vpcli.core.records import FloatArray, PlaneFit
 F64 = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
-SETTLED_SUPPORT = 0.9
+SETTLED_SUPPORT = 0.7
 """A valid candidate that continues the prior and explains this share of the region ends the
 search: the sequential robust fits are skipped (they cost most of the time of a frame)."""
 
