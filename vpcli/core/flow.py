@@ -132,17 +132,27 @@ class GroundPrediction:
         self.full_px = full_px
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Return the mapped coordinates of points (arrays that broadcast together)."""
-        m = self.matrix
-        den = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+        """Return the mapped coordinates of points (float32 arrays that broadcast together)."""
+        m = [[np.float32(v) for v in row] for row in self.matrix]
         with np.errstate(divide="ignore", invalid="ignore"):
-            dx = (m[0, 0] * x + m[0, 1] * y + m[0, 2]) / den - x
-            dy = (m[1, 0] * x + m[1, 1] * y + m[1, 2]) / den - y
+            inv = np.float32(1.0) / (m[2][0] * x + m[2][1] * y + m[2][2])
+            dx = (m[0][0] * x + m[0][1] * y + m[0][2]) * inv
+            dx -= x
+            dy = (m[1][0] * x + m[1][1] * y + m[1][2]) * inv
+            dy -= y
+        size = np.hypot(dx, dy)
         if self.full_px <= self.start_px:
-            s = np.where(np.hypot(dx, dy) > self.start_px, 1.0, 0.0)
+            weight = (size > self.start_px).astype(np.float32)
         else:
-            s = np.clip((np.hypot(dx, dy) - self.start_px) / (self.full_px - self.start_px), 0, 1)
-        return np.asarray(x + s * dx, np.float32), np.asarray(y + s * dy, np.float32)
+            weight = size
+            weight -= np.float32(self.start_px)
+            weight *= np.float32(1.0 / (self.full_px - self.start_px))
+            np.clip(weight, 0.0, 1.0, out=weight)
+        dx *= weight
+        dy *= weight
+        dx += x
+        dy += y
+        return np.asarray(dx, np.float32), np.asarray(dy, np.float32)
 
     def warp(self, image: ImageU8) -> ImageU8:
         """Return ``image`` sampled at the mapped point of every pixel (edges replicated)."""
