@@ -61,6 +61,9 @@ HORIZON_FRAMES = 5
 PREWARP = True
 """Warp frame b by the previous ground motion before the flow (large displacements)."""
 
+VANISHING_LINE_MARGIN = 0.1
+"""The vanishing-line cut starts this share of the image height above the line (its error)."""
+
 START = 1.0
 FULL = 3.0
 
@@ -437,7 +440,7 @@ class Pipeline:
                 # nor is anything beyond the plane's own horizon line
                 geo = chosen.horizon_row_px
                 if geo is not None and 0.0 <= geo < shape[0]:
-                    top = max(top, geo)
+                    top = max(top, geo - VANISHING_LINE_MARGIN * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
         else:
             self._misses += 1
