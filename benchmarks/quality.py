@@ -47,7 +47,7 @@ from vpcli.core.metrics import score_frame  # noqa: E402
 from vpcli.core.pipeline import Pipeline  # noqa: E402
 from vpcli.core.records import Status  # noqa: E402
 from vpcli.sim.appearance import Appearance, LaneMark, Light  # noqa: E402
-from vpcli.sim.loop import SimParams, run_records, sim_pipeline_params  # noqa: E402
+from vpcli.sim.loop import SimParams, sim_pipeline_params  # noqa: E402
 from vpcli.sim.maps import (  # noqa: E402
     CameraParams,
     EnvMap,
@@ -57,9 +57,8 @@ from vpcli.sim.maps import (  # noqa: E402
     load_map,
 )
 from vpcli.sim.render import Renderer  # noqa: E402
-from vpcli.sim.session import SessionOptions, jittered_start  # noqa: E402
 from vpcli.sim.textures import TextureSpec  # noqa: E402
-from vpcli.sim.trials import summarise, trial_result  # noqa: E402
+from vpcli.sim.trials import run_trial, summarise  # noqa: E402
 
 MPP = 0.05
 SIZE_M = 10.0
@@ -522,9 +521,6 @@ def closed_loop(
     (``vpcli simulate``'s defaults).
     """
     params = sim_pipeline_params()
-    options = SessionOptions(
-        trials=trials, seed=seed, start_jitter_m=0.3, heading_jitter_rad=math.radians(15.0)
-    )
     rows = []
     for name in maps:
         env = load_map(ROOT / "sample_data" / "maps" / f"{name}.png")
@@ -532,20 +528,20 @@ def closed_loop(
         clearance = clearance_map(env)
         for err in (0.0, error):
             sim = SimParams(steps=steps, motion_error=err, plane_error=err)
-            results = []
-            for i in range(trials):
-                start_rng, loop_rng = np.random.default_rng([seed, i]).spawn(2)
-                start = jittered_start(env, options, start_rng)
-                records = run_records(
+            results = [
+                run_trial(
                     env,
                     sim,
                     params,
-                    rng=loop_rng,
-                    start=start,
+                    i,
+                    seed=seed,
+                    start_jitter_m=0.3,
+                    heading_jitter_rad=math.radians(15.0),
                     renderer=renderer,
                     clearance=clearance,
-                )
-                results.append(trial_result(i, seed, records, sim.dt_s))
+                )[0]
+                for i in range(trials)
+            ]
             summary = summarise(results)
             summary.update(
                 {

@@ -28,13 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from vpcli.sim.loop import SimParams, run_records, sim_pipeline_params
+from vpcli.sim.loop import SimParams, sim_pipeline_params
 from vpcli.sim.maps import Pose, clearance_map, load_map
 from vpcli.sim.render import Renderer
-from vpcli.sim.session import SessionOptions, jittered_start
-from vpcli.sim.trials import TrialResult, summarise, trial_result
+from vpcli.sim.trials import TrialResult, run_trial, summarise
 
 MAPS_DIR = Path(__file__).resolve().parents[1] / "sample_data" / "maps"
 MAPS = ("room", "corridor", "hall", "pillar_corridor", "wall_ahead")
@@ -75,23 +72,23 @@ def run_task(task: Task) -> tuple[Task, list[TrialResult], float, int]:
     clearance = clearance_map(env)
     params = sim_pipeline_params().with_overrides(dict(task.overrides))
     sim = SimParams(steps=task.steps, motion_error=task.error, plane_error=task.error)
-    options = SessionOptions(
-        trials=task.first + task.trials,
-        seed=task.seed,
-        start_jitter_m=task.start_jitter_m,
-        heading_jitter_rad=math.radians(task.heading_jitter_deg),
-    )
     results = []
     t0 = time.perf_counter()
     steps = 0
     for i in range(task.first, task.first + task.trials):
-        start_rng, loop_rng = np.random.default_rng([task.seed, i]).spawn(2)
-        start = jittered_start(env, options, start_rng)
-        records = run_records(
-            env, sim, params, rng=loop_rng, start=start, renderer=renderer, clearance=clearance
+        result, records = run_trial(
+            env,
+            sim,
+            params,
+            i,
+            seed=task.seed,
+            start_jitter_m=task.start_jitter_m,
+            heading_jitter_rad=math.radians(task.heading_jitter_deg),
+            renderer=renderer,
+            clearance=clearance,
         )
         steps += len(records)
-        results.append(trial_result(i, task.seed, records, sim.dt_s))
+        results.append(result)
     return task, results, time.perf_counter() - t0, steps
 
 

@@ -1,4 +1,11 @@
-"""The dependency direction of the package, checked by parsing imports."""
+"""The dependency direction of the package, checked by parsing imports.
+
+``sim`` may use ``sinks``: the simulator writes trial 0's control series and Rerun
+recording with the very writers of ``vpcli analyze`` (so the two cannot drift apart),
+and ``sinks`` never imports ``sim``, so no import runs back up. The simulator's own
+entities and blueprint view (``sim/topdown.py``) stay in ``sim``; the Rerun sink takes
+extra views from its caller and knows nothing of maps.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +21,7 @@ ALLOWED = {
     "core": ("vpcli.core", "vpcli.config", "vpcli.errors"),
     "sources": (
         "vpcli.sources",
+        "vpcli.closing",
         "vpcli.core",
         "vpcli.config",
         "vpcli.errors",
@@ -23,8 +31,10 @@ ALLOWED = {
     ),
     "sinks": (
         "vpcli.sinks",
+        "vpcli.closing",
         "vpcli.core",
         "vpcli.config",
+        "vpcli.csv_text",
         "vpcli.errors",
         "vpcli.files",
         "vpcli.limits",
@@ -33,12 +43,16 @@ ALLOWED = {
     ),
     "sim": (
         "vpcli.sim",
+        "vpcli.sinks",
+        "vpcli.closing",
         "vpcli.core",
         "vpcli.config",
+        "vpcli.csv_text",
         "vpcli.errors",
         "vpcli.files",
         "vpcli.limits",
         "vpcli.headers",
+        "vpcli.run_folder",
     ),
 }
 FORBIDDEN_THIRD_PARTY = {

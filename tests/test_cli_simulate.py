@@ -179,3 +179,34 @@ def test_missing_map_is_an_input_error(tmp_path: Path) -> None:
     code, _, err = invoke("simulate", str(tmp_path / "nope.png"), *FAST)
     assert code == 1
     assert "map not found" in err
+
+
+def test_recording_shows_the_map_view_and_entities(room: Path, tmp_path: Path) -> None:
+    """simulation.rrd, read back with the rerun SDK: analyze's views plus the map view, and the
+    map entities logged on the frame timeline of every step."""
+    from tests.test_sink_rerun import blueprint_views, column, temporal_chunks
+    from vpcli.sim.topdown import ENTITY_MAP, ENTITY_MAP_PATH, ENTITY_MAP_ROBOT
+    from vpcli.sinks.rerun_rrd import ENTITY_CAMERA, ENTITY_IMAGE
+
+    out = tmp_path / "out"
+    code, _, err = invoke("simulate", str(room), "--out", str(out), *FAST)
+    assert code == 0, err
+    views = blueprint_views(out / "simulation.rrd")
+    assert ("2D", ENTITY_MAP) in views and ("2D", ENTITY_CAMERA) in views
+    chunks = temporal_chunks(out / "simulation.rrd")
+    for entity in (ENTITY_MAP_ROBOT, ENTITY_MAP_PATH):
+        assert sorted(column(chunks["/" + entity], "frame")) == list(range(10)), entity
+    assert sorted(column(chunks["/" + ENTITY_IMAGE], "frame")) == list(range(1, 10))
+
+
+def test_analyze_recording_has_no_map_view(tmp_path: Path) -> None:
+    """The product's Rerun sink adds no simulator view to analyze's recording."""
+    from tests.test_sink_rerun import blueprint_views
+    from vpcli.sim.topdown import ENTITY_MAP
+
+    video = Path(__file__).resolve().parents[1] / "sample_data" / "room" / "camera.mp4"
+    out = tmp_path / "run"
+    code, _, err = invoke("analyze", str(video), "-o", str(out), "-q", "--max-frames", "3")
+    assert code == 0, err
+    views = blueprint_views(out / "analysis.rrd")
+    assert ("2D", ENTITY_MAP) not in views and len(views) == 7

@@ -17,7 +17,8 @@ from tests.conftest import drive_frames, write_video
 from vpcli.cli import app
 from vpcli.config import PipelineParams
 from vpcli.core import FrameResult, Pipeline
-from vpcli.sinks.control_series import COLUMNS, FLOAT_COLUMNS, OPTIONAL_COLUMNS, format_float
+from vpcli.csv_text import format_float
+from vpcli.sinks.control_series import COLUMNS, FLOAT_COLUMNS, OPTIONAL_COLUMNS
 from vpcli.sinks.display import display_vectors, field_scale, shown_fields
 from vpcli.sinks.mcap_log import McapSink
 

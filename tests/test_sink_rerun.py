@@ -251,12 +251,12 @@ def test_unwritable_path_is_output_error(tmp_path: Path) -> None:
         RerunSink(path, recording_name="test", params=PipelineParams())
 
 
-def test_top_down_and_extra_entities(tmp_path: Path, results: list[FrameResult]) -> None:
-    """With top_down, the recording stream takes extra map entities at the set time."""
+def test_extra_entities_at_the_set_time(tmp_path: Path, results: list[FrameResult]) -> None:
+    """The recording stream takes a caller's own entities at the set time."""
     import rerun as rr
 
     path = tmp_path / "sim.rrd"
-    with RerunSink(path, recording_name="sim", params=PipelineParams(), top_down=True) as sink:
+    with RerunSink(path, recording_name="sim", params=PipelineParams()) as sink:
         for result in results[:2]:
             sink.write(result)
             sink.set_time(result.frame_index, result.timestamp_ns)
@@ -357,15 +357,19 @@ def blueprint_views(path: Path) -> list[tuple[str, str]]:
     return sorted(views)
 
 
-@pytest.mark.parametrize("top_down", [False, True])
-def test_blueprint_is_sent(tmp_path: Path, results: list[FrameResult], top_down: bool) -> None:
-    """The blueprint has the camera and field views, five plots, and the map when asked."""
-    path = write(tmp_path / "bp.rrd", results[:1], top_down=top_down)
+@pytest.mark.parametrize("extra", [False, True])
+def test_blueprint_is_sent(tmp_path: Path, results: list[FrameResult], extra: bool) -> None:
+    """The blueprint has the camera and field views, five plots, and the caller's views."""
+    import rerun.blueprint as rrb
+
+    views_in = [rrb.Spatial2DView(name="extra", origin="extra")] if extra else []
+    path = write(tmp_path / "bp.rrd", results[:1], views=views_in)
     views = blueprint_views(path)
     assert sum(kind == "TimeSeries" for kind, _ in views) == 5
     assert ("2D", rerun_rrd.ENTITY_CAMERA) in views
     assert ("2D", "/") in views
-    assert (("2D", rerun_rrd.ENTITY_MAP) in views) is top_down
+    assert (("2D", "extra") in views) is extra
+    assert len(views) == 7 + extra
 
 
 def test_analyze_rrd_images_every(drive_video: Path, tmp_path: Path) -> None:

@@ -22,24 +22,15 @@ def publish(path: Path) -> None:
     part_path(path).replace(path)
 
 
-class ClosedOnExit:
-    """Base of the output writers: leaving the ``with`` block calls ``close()``, always.
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a small text file under its temporary name, then move it into place."""
+    from vpcli.errors import OutputError
 
-    So a file is finalised also when the run stops on an error or an interrupt.
-    """
-
-    def close(self) -> None:
-        """Finalise the output (each writer defines it)."""
-        raise NotImplementedError
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close on any exit."""
-        self.close()
+    try:
+        part_path(path).write_text(text, encoding="utf-8")
+        publish(path)
+    except OSError as exc:
+        raise OutputError.cannot_write(path, exc) from exc
 
 
 LOCK_NAME = ".vpcli.lock"

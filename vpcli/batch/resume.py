@@ -7,7 +7,7 @@ from typing import Any
 
 from vpcli.batch.plan import RunSettings, Task
 from vpcli.batch.worker import SKIPPED, RunResult, batch_record
-from vpcli.commands.outputs import RunFolder
+from vpcli.run_folder import RunFolder
 
 
 def complete_summary(task: Task, settings: RunSettings) -> dict[str, Any] | None:

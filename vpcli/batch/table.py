@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from collections import Counter
 from collections.abc import Sequence
@@ -11,44 +9,34 @@ from pathlib import Path
 from typing import Any
 
 from vpcli.batch.worker import DONE, FAILED, INTERRUPTED, NOT_RUN, SKIPPED, RunResult
-from vpcli.commands.outputs import write_text_atomic
+from vpcli.csv_text import CsvTable, plain, significant
+from vpcli.files import write_text_atomic
 
 CSV_NAME = "batch.csv"
 JSON_NAME = "batch.json"
-COLUMNS = (
-    "input",
-    "run",
-    "status",
-    "exit_code",
-    "frames_read",
-    "frames_analysed",
-    "frames_no_plane",
-    "mean_translation_m",
-    "mean_rotation_rad",
-    "elapsed_s",
-    "error",
+TABLE = CsvTable(
+    (
+        ("input", plain),
+        ("run", plain),
+        ("status", plain),
+        ("exit_code", plain),
+        ("frames_read", plain),
+        ("frames_analysed", plain),
+        ("frames_no_plane", plain),
+        ("mean_translation_m", significant(9)),
+        ("mean_rotation_rad", significant(9)),
+        ("elapsed_s", significant(9)),
+        ("error", plain),
+    )
 )
+"""batch.csv: unknown values empty, floats with 9 significant digits."""
+COLUMNS = TABLE.names
 STATUSES = (DONE, SKIPPED, FAILED, INTERRUPTED, NOT_RUN)
-
-
-def _cell(value: Any) -> str:
-    """Format one CSV cell: empty for unknown, 9 significant digits for floats."""
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return f"{value:.9g}"
-    return str(value)
 
 
 def csv_text(rows: Sequence[RunResult]) -> str:
     """Return batch.csv: a header and one row per input."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COLUMNS)
-    for row in rows:
-        data = row.to_dict()
-        writer.writerow([_cell(data[c]) for c in COLUMNS])
-    return buffer.getvalue()
+    return TABLE.text(row.to_dict() for row in rows)
 
 
 def counts(rows: Sequence[RunResult]) -> dict[str, int]:

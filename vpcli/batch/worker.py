@@ -72,7 +72,7 @@ def run_task(
 ) -> RunResult:
     """Analyse one input into its run folder; every error becomes the row's status."""
     from vpcli.commands.analyze import analyze_into
-    from vpcli.commands.outputs import RunFolder
+    from vpcli.run_folder import RunFolder
     from vpcli.sources import open_source
 
     row = RunResult(input=task.input.label, run=task.run, status=DONE, exit_code=0)

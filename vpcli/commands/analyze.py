@@ -21,15 +21,15 @@ from vpcli.commands.common import (
     RrdOption,
     command_errors,
 )
-from vpcli.commands.outputs import (
+from vpcli.config import PipelineParams, load_params, params_to_toml
+from vpcli.errors import InputError, UsageError, VpcliError
+from vpcli.run_folder import (
     RunFolder,
     lock_folder,
     prepare_folder,
     write_params,
     write_summary,
 )
-from vpcli.config import PipelineParams, load_params, params_to_toml
-from vpcli.errors import InputError, UsageError, VpcliError
 
 if TYPE_CHECKING:
     from vpcli.run import RunSummary, Sink, StopRequest

@@ -21,9 +21,9 @@ import typer
 
 from vpcli.commands.common import command_errors
 from vpcli.commands.export import resolve_mcap, run_inputs
-from vpcli.commands.outputs import write_text_atomic
+from vpcli.csv_text import CsvTable, fixed, plain
 from vpcli.errors import InputError, OutputError, UsageError
-from vpcli.files import refuse_overwriting_inputs
+from vpcli.files import refuse_overwriting_inputs, write_text_atomic
 
 if TYPE_CHECKING:
     import numpy as np
@@ -37,16 +37,19 @@ MASK_SUFFIXES = (".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 INDEX_NAME = "index.csv"
 CSV_NAME = "evaluation.csv"
 PLOT_NAME = "iou.png"
-CSV_COLUMNS = (
-    "frame",
-    "timestamp_ns",
-    "iou",
-    "precision",
-    "recall",
-    "plane_fraction",
-    "truth_fraction",
-    "status",
+CSV_TABLE = CsvTable(
+    (
+        ("frame", plain),
+        ("timestamp_ns", plain),
+        ("iou", fixed(6)),
+        ("precision", fixed(6)),
+        ("recall", fixed(6)),
+        ("plane_fraction", fixed(6)),
+        ("truth_fraction", fixed(6)),
+        ("status", plain),
+    )
 )
+"""evaluation.csv: one row per scored frame, scores with 6 decimals."""
 MAX_TIME_TOLERANCE_NS = 1_000_000
 """Timestamps match when they differ by at most this (and half the frame interval)."""
 
@@ -287,14 +290,19 @@ def _aspect_differs(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
 
 def evaluation_csv(scores: Sequence[FloorScore]) -> str:
     """Return the per-frame scores as CSV text."""
-    lines = [",".join(CSV_COLUMNS)]
-    for s in scores:
-        status = "no_plane" if s.no_plane else "ok"
-        lines.append(
-            f"{s.frame_index},{s.timestamp_ns},{s.iou:.6f},{s.precision:.6f},{s.recall:.6f},"
-            f"{s.plane_fraction:.6f},{s.truth_fraction:.6f},{status}"
+    return CSV_TABLE.text(
+        (
+            s.frame_index,
+            s.timestamp_ns,
+            s.iou,
+            s.precision,
+            s.recall,
+            s.plane_fraction,
+            s.truth_fraction,
+            "no_plane" if s.no_plane else "ok",
         )
-    return "\n".join(lines) + "\n"
+        for s in scores
+    )
 
 
 def _write_png(path: Path, scores: Sequence[FloorScore], *, title: str) -> None:

@@ -11,9 +11,9 @@ from typing import Annotated
 import typer
 
 from vpcli.commands.common import command_errors
-from vpcli.commands.outputs import MCAP_NAME, RunFolder, write_text_atomic
 from vpcli.errors import InputError, OutputError, UsageError
-from vpcli.files import refuse_overwriting_inputs
+from vpcli.files import refuse_overwriting_inputs, write_text_atomic
+from vpcli.run_folder import MCAP_NAME, RunFolder
 
 
 def resolve_mcap(path: Path) -> Path:

@@ -17,13 +17,26 @@ from vpcli.commands.common import (
     RrdOption,
     command_errors,
 )
-from vpcli.commands.outputs import lock_folder
-from vpcli.config import PipelineParams, load_params
+from vpcli.config import load_params
 from vpcli.errors import UsageError
-from vpcli.files import inside, part_path, refuse_overwriting_inputs
+from vpcli.run_folder import (
+    CSV_NAME,
+    MASKS_NAME,
+    PARAMS_NAME,
+    PATH_NAME,
+    SIM_RRD_NAME,
+    SIM_SETTINGS_NAME,
+    SUMMARY_NAME,
+    TRAJECTORY_NAME,
+    TRIAL_DIR,
+    TRIALS_NAME,
+    VIDEO_NAME,
+    SimFolder,
+    lock_folder,
+    prepare_folder,
+)
 
 if TYPE_CHECKING:
-    from vpcli.sim.session import RecordingSink, Sinks
     from vpcli.sim.trials import TrialResult
 
 # The simulator, the sinks and rich's tables are imported when the command runs, so that
@@ -41,21 +54,6 @@ class FallbackChoice(str, Enum):
 
     keep = "keep"
     rotate = "rotate"
-
-
-def _open_rerun(path: Path, name: str, params: PipelineParams) -> RecordingSink:
-    """Open the Rerun sink with the top-down map view in its blueprint."""
-    from vpcli.sinks.rerun_rrd import RerunSink
-
-    return RerunSink(path, recording_name=name, params=params, top_down=True)
-
-
-def simulate_sinks() -> Sinks:
-    """Return the per-frame outputs of ``vpcli simulate``: analyze's CSV and Rerun sinks."""
-    from vpcli.sim.session import Sinks
-    from vpcli.sinks.csv_table import ControlCsvWriter
-
-    return Sinks(control=ControlCsvWriter, recording=_open_rerun)
 
 
 def parse_resolution(text: str | None) -> tuple[int, int] | None:
@@ -265,7 +263,7 @@ def simulate(
     from vpcli.commands.progress import progress_bar, progress_enabled
     from vpcli.sim.loop import SimParams, sim_pipeline_params
     from vpcli.sim.maps import load_map
-    from vpcli.sim.session import SessionOptions, prepare, run_session
+    from vpcli.sim.session import SessionOptions, run_session
 
     size = parse_resolution(resolution)
     overrides: dict[str, Any] = {
@@ -325,11 +323,12 @@ def simulate(
             f"({env.width_m:g} m x {env.height_m:g} m)"
         )
     folder = out if out is not None else Path("runs") / f"sim-{map_path.stem}"
-    check_inputs(folder, [map_path, map_path.with_suffix(".toml"), *([config] if config else [])])
+    inputs = [map_path, map_path.with_suffix(".toml"), *([config] if config else [])]
+    SimFolder(folder).check_inputs([p for p in inputs if p.exists()])
     from vpcli.run import stop_on_signals
 
     with lock_folder(folder):
-        prepare(folder, force=force)
+        prepare_folder(SimFolder(folder), force=force)
         with (
             stop_on_signals() as stop,
             progress_bar(
@@ -345,7 +344,6 @@ def simulate(
                 params,
                 folder,
                 options,
-                sinks=simulate_sinks(),
                 advance=advance,
                 stop=lambda: stop.signal_name,
             )
@@ -354,23 +352,6 @@ def simulate(
     error = stop.error()
     if error is not None:
         raise error
-
-
-def check_inputs(folder: Path, inputs: list[Path]) -> None:
-    """Raise UsageError when the outputs (files or folders) of a run hold one of its inputs."""
-    from vpcli.sim.session import OUTPUT_NAMES
-
-    outputs = [folder / n for n in OUTPUT_NAMES]
-    refuse_overwriting_inputs(
-        [("--out", p) for o in outputs for p in (o, part_path(o))],
-        [p for p in inputs if p.exists()],
-    )
-    for path in inputs:
-        for o in outputs:
-            if path.exists() and o.is_dir() and inside(path, o):
-                raise UsageError(
-                    f"--out {folder}: its {o.name}/ holds the input {path}; choose another folder"
-                )
 
 
 def _print_results(results: list[TrialResult], summary: dict[str, Any], folder: Path) -> None:
@@ -418,17 +399,17 @@ def _print_results(results: list[TrialResult], summary: dict[str, Any], folder: 
 
 
 OUTPUT_FILES: tuple[tuple[str, str], ...] = (
-    ("analysis.csv", "control series of trial 0 (the CSV of vpcli analyze)"),
-    ("trajectory.csv", "pose, command and clearance per step of trial 0"),
-    ("path.png", "the paths on the map"),
-    ("camera.mp4", "trial 0's camera video"),
-    ("masks/", "ground-truth floor masks, for vpcli evaluate"),
-    ("simulation.rrd", "Rerun recording of trial 0"),
-    ("trials.csv", "one line per trial"),
-    ("trials/", "the trajectory of every trial"),
-    ("summary.json", "the summary above"),
-    ("simulation.json", "effective map, camera, robot and session settings"),
-    ("params.toml", "effective pipeline parameters (a --config file)"),
+    (CSV_NAME, "control series of trial 0 (the CSV of vpcli analyze)"),
+    (TRAJECTORY_NAME, "pose, command and clearance per step of trial 0"),
+    (PATH_NAME, "the paths on the map"),
+    (VIDEO_NAME, "trial 0's camera video"),
+    (f"{MASKS_NAME}/", "ground-truth floor masks, for vpcli evaluate"),
+    (SIM_RRD_NAME, "Rerun recording of trial 0"),
+    (TRIALS_NAME, "one line per trial"),
+    (f"{TRIAL_DIR}/", "the trajectory of every trial"),
+    (SUMMARY_NAME, "the summary above"),
+    (SIM_SETTINGS_NAME, "effective map, camera, robot and session settings"),
+    (PARAMS_NAME, "effective pipeline parameters (a --config file)"),
 )
 """The files of a simulation run folder, in the order they are listed."""
 
@@ -439,6 +420,6 @@ def output_lines(folder: Path) -> list[str]:
     width = max((len(n) for n, _ in present), default=0)
     lines = [f"results          {folder}/"]
     lines += [f"                 {n:<{width}}  {d}" for n, d in present]
-    if (folder / "simulation.rrd").exists():
-        lines.append(f"open with        rerun {folder / 'simulation.rrd'}")
+    if (folder / SIM_RRD_NAME).exists():
+        lines.append(f"open with        rerun {folder / SIM_RRD_NAME}")
     return lines

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import astuple
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -11,45 +12,38 @@ import av
 import cv2
 import numpy as np
 
+from vpcli.closing import ClosedOnExit
 from vpcli.core.records import ImageU8
+from vpcli.csv_text import CsvTable, fixed, plain
 from vpcli.errors import OutputError
-from vpcli.files import ClosedOnExit, part_path, publish
+from vpcli.files import part_path, publish, write_text_atomic
+from vpcli.run_folder import MASK_INDEX_NAME
 from vpcli.sim.loop import StepRecord
 
-TRAJECTORY_COLUMNS: tuple[str, ...] = (
-    "step",
-    "time_s",
-    "x_m",
-    "y_m",
-    "heading_rad",
-    "translation_m",
-    "rotation_rad",
-    "theta_rad",
-    "clearance_m",
-    "collided",
-    "status",
+TRAJECTORY_TABLE = CsvTable(
+    (
+        ("step", plain),
+        ("time_s", fixed(3)),
+        ("x_m", fixed(5)),
+        ("y_m", fixed(5)),
+        ("heading_rad", fixed(6)),
+        ("translation_m", fixed(6)),
+        ("rotation_rad", fixed(6)),
+        ("theta_rad", fixed(6)),
+        ("clearance_m", fixed(4)),
+        ("collided", plain),
+        ("status", plain),
+    )
 )
+"""trajectory.csv: fixed decimals per column, so byte-identical per seed."""
+
+MASK_INDEX_TABLE = CsvTable((("frame_index", plain), ("timestamp_ns", plain), ("file", plain)))
+"""masks/index.csv: which mask file belongs to which frame and time."""
 
 
 def trajectory_csv(records: Sequence[StepRecord]) -> str:
-    """Return the trajectory as CSV text (fixed decimals, so byte-identical per seed)."""
-    lines = [",".join(TRAJECTORY_COLUMNS)]
-    for r in records:
-        lines.append(
-            f"{r.step},{r.time_s:.3f},{r.x_m:.5f},{r.y_m:.5f},{r.heading_rad:.6f},"
-            f"{r.translation_m:.6f},{r.rotation_rad:.6f},{r.theta_rad:.6f},"
-            f"{r.clearance_m:.4f},{1 if r.collided else 0},{r.status}"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write a text file under its ``.part`` name, then move it into place."""
-    try:
-        part_path(path).write_text(text, encoding="utf-8")
-        publish(path)
-    except OSError as exc:
-        raise OutputError.cannot_write(path, exc) from None
+    """Return the trajectory as CSV text."""
+    return TRAJECTORY_TABLE.text(astuple(r) for r in records)
 
 
 def write_image(path: Path, image: np.ndarray) -> None:
@@ -133,7 +127,7 @@ class MaskWriter(ClosedOnExit):
 
     def __init__(self, folder: Path) -> None:
         self.folder = folder
-        self._rows: list[str] = ["frame_index,timestamp_ns,file"]
+        self._rows: list[tuple[int, int, str]] = []
 
     def __enter__(self) -> MaskWriter:
         """Create the folder."""
@@ -147,8 +141,8 @@ class MaskWriter(ClosedOnExit):
         """Write one mask (255 floor, 0 not floor)."""
         name = f"{frame_index:06d}.png"
         write_image(self.folder / name, mask)
-        self._rows.append(f"{frame_index},{timestamp_ns},{name}")
+        self._rows.append((frame_index, timestamp_ns, name))
 
     def close(self) -> None:
         """Write the index."""
-        write_text(self.folder / "index.csv", "\n".join(self._rows) + "\n")
+        write_text_atomic(self.folder / MASK_INDEX_NAME, MASK_INDEX_TABLE.text(self._rows))

@@ -6,85 +6,39 @@ every trial adds its trajectory and its line in ``trials.csv``; ``summary.json``
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Callable
-from contextlib import AbstractContextManager, ExitStack
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Protocol
-
-import numpy as np
-import rerun as rr
+from typing import Any
 
 from vpcli import __version__
-from vpcli.config import PipelineParams, params_to_toml
-from vpcli.core.records import FrameResult
-from vpcli.errors import OutputError
-from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_image, write_text
-from vpcli.sim.loop import SimParams, StepRecord, frame_timestamp_ns, run
-from vpcli.sim.maps import EnvMap, Pose, clearance_map
+from vpcli.config import PipelineParams
+from vpcli.files import write_text_atomic
+from vpcli.run_folder import (
+    CSV_NAME,
+    MASKS_NAME,
+    PARAMS_NAME,
+    PATH_NAME,
+    SIM_RRD_NAME,
+    SIM_SETTINGS_NAME,
+    SUMMARY_NAME,
+    TRAJECTORY_NAME,
+    TRIAL_DIR,
+    TRIALS_NAME,
+    VIDEO_NAME,
+    write_json,
+    write_params,
+)
+from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_image
+from vpcli.sim.loop import SimParams, SimStep, StepRecord, frame_timestamp_ns
+from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
 from vpcli.sim.plot import draw_paths
 from vpcli.sim.render import Renderer
-from vpcli.sim.topdown import TopDownLogger
-from vpcli.sim.trials import TRIAL_COLUMNS, TrialResult, summarise, trial_result, trial_row
-
-TRAJECTORY_NAME = "trajectory.csv"
-PATH_NAME = "path.png"
-VIDEO_NAME = "camera.mp4"
-MASKS_NAME = "masks"
-CONTROL_NAME = "analysis.csv"
-RRD_NAME = "simulation.rrd"
-PARAMS_NAME = "params.toml"
-SIM_NAME = "simulation.json"
-TRIALS_NAME = "trials.csv"
-TRIAL_DIR = "trials"
-SUMMARY_NAME = "summary.json"
-
-OUTPUT_NAMES: tuple[str, ...] = (
-    TRAJECTORY_NAME,
-    PATH_NAME,
-    VIDEO_NAME,
-    MASKS_NAME,
-    CONTROL_NAME,
-    RRD_NAME,
-    PARAMS_NAME,
-    SIM_NAME,
-    TRIALS_NAME,
-    TRIAL_DIR,
-    SUMMARY_NAME,
-)
-
-
-class ResultSink(AbstractContextManager[Any], Protocol):
-    """A per-frame output of pipeline results (e.g. the control-series CSV)."""
-
-    def write(self, result: FrameResult) -> None:
-        """Write one result."""
-        ...
-
-
-class RecordingSink(ResultSink, Protocol):
-    """A Rerun output that also takes the simulator's own entities."""
-
-    @property
-    def recording(self) -> rr.RecordingStream:
-        """The recording stream."""
-        ...
-
-    def set_time(self, frame_index: int, timestamp_ns: int) -> None:
-        """Set the timelines for what is logged next."""
-        ...
-
-
-@dataclass(frozen=True)
-class Sinks:
-    """Factories of the per-frame outputs, given by the caller (the CLI wires vpcli.sinks)."""
-
-    control: Callable[[Path], ResultSink]
-    """Opens the control series at a path."""
-    recording: Callable[[Path, str, PipelineParams], RecordingSink] | None = None
-    """Opens a Rerun recording (path, recording name, parameters); None: none written."""
+from vpcli.sim.topdown import TopDownLogger, map_view
+from vpcli.sim.trials import TrialResult, run_trial, summarise, trial_start, trials_csv
+from vpcli.sinks.csv_table import ControlCsvWriter
+from vpcli.sinks.rerun_rrd import RerunSink
 
 
 @dataclass(frozen=True)
@@ -96,51 +50,6 @@ class SessionOptions:
     start_jitter_m: float = 0.0
     heading_jitter_rad: float = 0.0
     rrd: bool = True
-    video: bool = True
-
-
-def existing_outputs(folder: Path) -> list[Path]:
-    """Return the simulator outputs already present in a folder."""
-    return [folder / n for n in OUTPUT_NAMES if (folder / n).exists()]
-
-
-def prepare(folder: Path, *, force: bool) -> None:
-    """Create the output folder; refuse to overwrite results unless ``force``."""
-    if folder.exists() and not folder.is_dir():
-        raise OutputError(f"output path {folder} exists and is not a folder")
-    existing = existing_outputs(folder)
-    if existing and not force:
-        raise OutputError(
-            f"results already exist in {folder} ({existing[0].name}); "
-            "use --force to overwrite or --out to choose another folder"
-        )
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        for path in existing:
-            if path.is_dir():
-                for child in sorted(path.iterdir()):
-                    child.unlink()
-                path.rmdir()
-            else:
-                path.unlink()
-    except OSError as exc:
-        raise OutputError(f"cannot write to {folder}: {exc.strerror or exc}") from None
-
-
-def jittered_start(env: EnvMap, options: SessionOptions, rng: np.random.Generator) -> Pose:
-    """Return the start pose moved by a uniform random offset (kept off obstacles)."""
-    s = env.start
-    if options.start_jitter_m <= 0 and options.heading_jitter_rad <= 0:
-        return s
-    for _ in range(100):
-        dx, dy = rng.uniform(-1.0, 1.0, 2) * options.start_jitter_m
-        dh = float(rng.uniform(-1.0, 1.0)) * options.heading_jitter_rad
-        x, y = s.x_m + float(dx), s.y_m + float(dy)
-        if 0 < x < env.width_m and 0 < y < env.height_m:
-            row, col = env.cell_of(x, y)
-            if not env.occupied[row, col]:
-                return Pose(x, y, math.remainder(s.heading_rad + dh, 2 * math.pi))
-    return s
 
 
 def run_session(
@@ -150,7 +59,6 @@ def run_session(
     folder: Path,
     options: SessionOptions,
     *,
-    sinks: Sinks,
     advance: Callable[[int], None] | None = None,
     stop: Callable[[], str | None] | None = None,
 ) -> tuple[list[TrialResult], dict[str, Any]]:
@@ -161,50 +69,24 @@ def run_session(
     reason in ``summary.json`` (``stopped_early``, ``stop_reason``).
     """
     stopped = _Stopped(stop)
-    renderer = Renderer(env)
-    clearance = clearance_map(env)
+    runner = _TrialRunner(env, sim, params, options, Renderer(env), clearance_map(env))
     results: list[TrialResult] = []
     paths: list[list[StepRecord]] = []
-    trial_lines = [",".join(TRIAL_COLUMNS)]
     if options.trials > 1:
         (folder / TRIAL_DIR).mkdir(exist_ok=True)
     for i in range(options.trials):
-        rng = np.random.default_rng([options.seed, i])
-        start_rng, loop_rng = rng.spawn(2)
-        start = jittered_start(env, options, start_rng)
         if i == 0:
-            records = _first_trial(
-                env,
-                sim,
-                params,
-                folder,
-                options,
-                start,
-                loop_rng,
-                renderer,
-                clearance,
-                sinks,
-                advance,
-                stopped,
-            )
+            result, records = _first_trial(runner, folder, advance, stopped)
         else:
-            records = []
-            for step in run(
-                env, sim, params, rng=loop_rng, start=start, renderer=renderer, clearance=clearance
-            ):
-                records.append(step.record)
-                if advance is not None and not step.record.collided:
-                    advance(1)
-                if stopped():
-                    break
+            result, records = runner.run(i, _progress(advance, stopped))
         if advance is not None and records[-1].collided:
             advance(sim.steps - records[-1].step)
-        result = trial_result(i, options.seed, records, sim.dt_s)
         results.append(result)
         paths.append(records)
-        trial_lines.append(",".join(trial_row(result)))
         if options.trials > 1:
-            write_text(folder / TRIAL_DIR / f"trajectory-{i:03d}.csv", trajectory_csv(records))
+            write_text_atomic(
+                folder / TRIAL_DIR / f"trajectory-{i:03d}.csv", trajectory_csv(records)
+            )
         if stopped.reason is not None:
             stopped.where = f"in trial {i} after step {records[-1].step}"
             break
@@ -230,64 +112,88 @@ def run_session(
         }
     )
     if options.trials > 1:
-        write_text(folder / TRIALS_NAME, "\n".join(trial_lines) + "\n")
-    write_text(folder / SUMMARY_NAME, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        write_text_atomic(folder / TRIALS_NAME, trials_csv(results))
+    write_json(folder / SUMMARY_NAME, summary)
     return results, summary
 
 
+@dataclass(frozen=True)
+class _TrialRunner:
+    """What every trial of a session shares: map, settings, renderer and clearance map."""
+
+    env: EnvMap
+    sim: SimParams
+    params: PipelineParams
+    options: SessionOptions
+    renderer: Renderer
+    clearance: Clearance
+
+    def run(
+        self, i: int, on_step: Callable[[SimStep], bool], *, layers: bool = False
+    ) -> tuple[TrialResult, list[StepRecord]]:
+        """Run trial i, showing every step to ``on_step`` (True ends the trial)."""
+        return run_trial(
+            self.env,
+            self.sim,
+            self.params,
+            i,
+            seed=self.options.seed,
+            start_jitter_m=self.options.start_jitter_m,
+            heading_jitter_rad=self.options.heading_jitter_rad,
+            renderer=self.renderer,
+            clearance=self.clearance,
+            layers=layers,
+            on_step=on_step,
+        )
+
+
+def _progress(
+    advance: Callable[[int], None] | None, stopped: _Stopped
+) -> Callable[[SimStep], bool]:
+    """Return the step callback that counts a step on the progress bar and asks to stop."""
+
+    def on_step(step: SimStep) -> bool:
+        if advance is not None and not step.record.collided:
+            advance(1)
+        return stopped()
+
+    return on_step
+
+
 def _first_trial(
-    env: EnvMap,
-    sim: SimParams,
-    params: PipelineParams,
+    runner: _TrialRunner,
     folder: Path,
-    options: SessionOptions,
-    start: Pose,
-    rng: np.random.Generator,
-    renderer: Renderer,
-    clearance: Any,
-    sinks: Sinks,
     advance: Callable[[int], None] | None,
     stopped: _Stopped,
-) -> list[StepRecord]:
+) -> tuple[TrialResult, list[StepRecord]]:
     """Run trial 0 with every per-frame output."""
-    write_text(
-        folder / PARAMS_NAME,
-        params_to_toml(params, header=f"vpcli {__version__} simulate: pipeline parameters"),
-    )
-    write_text(
-        folder / SIM_NAME,
-        json.dumps(_settings(env, sim, options, start), indent=2, sort_keys=True) + "\n",
-    )
-    records: list[StepRecord] = []
+    env, sim, options = runner.env, runner.sim, runner.options
+    header = f"vpcli {__version__} simulate: pipeline parameters"
+    write_params(folder / PARAMS_NAME, runner.params, header=header)
+    start, _ = trial_start(env, 0, options.seed, options.start_jitter_m, options.heading_jitter_rad)
+    write_json(folder / SIM_SETTINGS_NAME, _settings(env, sim, options, start))
+    progress = _progress(advance, stopped)
     with ExitStack() as stack:
-        video = (
-            stack.enter_context(VideoWriter(folder / VIDEO_NAME, dt_s=sim.dt_s))
-            if options.video
-            else None
-        )
-        masks = stack.enter_context(MaskWriter(folder / MASKS_NAME)) if options.video else None
-        control = stack.enter_context(sinks.control(folder / CONTROL_NAME))
-        rrd: RecordingSink | None = None
+        video = stack.enter_context(VideoWriter(folder / VIDEO_NAME, dt_s=sim.dt_s))
+        masks = stack.enter_context(MaskWriter(folder / MASKS_NAME))
+        control = stack.enter_context(ControlCsvWriter(folder / CSV_NAME))
+        rrd: RerunSink | None = None
         top: TopDownLogger | None = None
-        if options.rrd and sinks.recording is not None:
+        if options.rrd:
             rrd = stack.enter_context(
-                sinks.recording(folder / RRD_NAME, f"simulate {env.name}", params)
+                RerunSink(
+                    folder / SIM_RRD_NAME,
+                    recording_name=f"simulate {env.name}",
+                    params=runner.params,
+                    views=[map_view()],
+                )
             )
             top = TopDownLogger(rrd.recording, env, radius_m=sim.robot_radius_m)
-        for step in run(
-            env,
-            sim,
-            params,
-            rng=rng,
-            start=start,
-            renderer=renderer,
-            clearance=clearance,
-            layers=options.rrd,
-        ):
+
+        def on_step(step: SimStep) -> bool:
             rec = step.record
             ts = frame_timestamp_ns(rec.step, sim.dt_s)
-            records.append(rec)
-            if step.frame is not None and video is not None and masks is not None:
+            if step.frame is not None:
                 video.write(step.frame.image, rec.step)
                 masks.write(step.frame.floor_mask, rec.step, ts)
             if step.result is not None:
@@ -297,12 +203,11 @@ def _first_trial(
             if rrd is not None and top is not None:
                 rrd.set_time(rec.step, ts)
                 top.log(rec)
-            if advance is not None and not rec.collided:
-                advance(1)
-            if stopped():
-                break
-    write_text(folder / TRAJECTORY_NAME, trajectory_csv(records))
-    return records
+            return progress(step)
+
+        result, records = runner.run(0, on_step, layers=options.rrd)
+    write_text_atomic(folder / TRAJECTORY_NAME, trajectory_csv(records))
+    return result, records
 
 
 class _Stopped:

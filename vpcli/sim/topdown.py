@@ -1,4 +1,8 @@
-"""The top-down map view of a simulation in a Rerun recording (entities under ``map/``)."""
+"""The top-down map view of a simulation in a Rerun recording (entities under ``map/``).
+
+The simulator adds :func:`map_view` to the blueprint of the product's Rerun sink
+(``RerunSink(..., views=[map_view()])``) and logs these entities through its recording.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,13 @@ import math
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from vpcli.sim.loop import StepRecord
 from vpcli.sim.maps import EnvMap
 
+ENTITY_MAP = "map"
+"""Root of the top-down map, robot pose and path."""
 ENTITY_MAP_IMAGE = "map/image"
 """The environment map (gray: 0 obstacle, 255 floor), pixel coordinates of the map image."""
 ENTITY_MAP_ROBOT = "map/robot"
@@ -20,6 +27,11 @@ ENTITY_MAP_PATH = "map/path"
 """The path travelled so far."""
 ENTITY_MAP_COLLISION = "map/collision"
 """Where the robot touched an obstacle, if it did."""
+
+
+def map_view() -> rrb.Spatial2DView:
+    """Return the blueprint view of the map (placed beside the camera and field views)."""
+    return rrb.Spatial2DView(name="map", origin=ENTITY_MAP)
 
 
 class TopDownLogger:

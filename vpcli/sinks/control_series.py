@@ -135,26 +135,6 @@ def control_row(result: FrameResult) -> dict[str, Any]:
     return {c.name: c.value(result) for c in SERIES}
 
 
-def format_float(value: float) -> str:
-    """Format a float with 9 significant digits, always recognisably a float (``0.0``, ``3.0``)."""
-    v = float(value)
-    if v == 0.0:
-        return "0.0"  # also -0.0
-    if not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    text = f"{v:.9g}"
-    return text if any(ch in text for ch in ".e") else text + ".0"
-
-
-def format_value(column: str, value: Any) -> str:
-    """Format one value for the CSV: float columns always in a float format, None as empty."""
-    if value is None:  # unknown (the ground normal without intrinsics)
-        return ""
-    if column in FLOAT_COLUMNS:
-        return format_float(value)
-    return str(value)
-
-
 STATUS_VALUES: tuple[str, ...] = tuple(s.value for s in Status)
 INT_COLUMNS = frozenset(c.name for c in SERIES if c.kind == "int")
 

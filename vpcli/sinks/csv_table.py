@@ -5,54 +5,29 @@ The columns and their formats come from :data:`vpcli.sinks.control_series.SERIES
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 from typing import IO, Any
 
+from vpcli.closing import ClosedOnExit
 from vpcli.core.records import FrameResult
+from vpcli.csv_text import CsvTable, Format, format_float, plain, safe_text
 from vpcli.errors import OutputError
-from vpcli.files import ClosedOnExit, part_path, publish
-from vpcli.sinks.control_series import (
-    COLUMNS,
-    FLOAT_COLUMNS,
-    INT_COLUMNS,
-    OPTIONAL_COLUMNS,
-    control_row,
-    format_value,
-)
+from vpcli.files import part_path, publish
+from vpcli.sinks.control_series import SERIES, Kind, control_row
 
-FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
-"""A text field starting with one of these is run as a formula by spreadsheets."""
+_FORMATS: dict[Kind, Format] = {"int": plain, "float": format_float, "str": safe_text}
 
+TABLE = CsvTable(tuple((c.name, _FORMATS[c.kind]) for c in SERIES))
+"""The control series as CSV (a public interface): floats always in a float format with 9
+significant digits (``0.0``, never ``0``), the optional columns empty when unknown, text
+neutralised against spreadsheet formulas."""
 
-def neutralise(text: str) -> str:
-    """Return a text field that spreadsheets show as text, never run as a formula."""
-    return "'" + text if text.startswith(FORMULA_STARTS) else text
+HEADER = TABLE.header()
 
 
 def format_row(row: dict[str, Any]) -> str:
-    """Return one CSV line, quoted by the ``csv`` module where a value needs it.
-
-    Text fields (status) are neutralised against formulas; numbers are written as numbers;
-    optional columns absent from the row (older analyses) are empty.
-    """
-    out = io.StringIO()
-    values = (
-        (c, format_value(c, row.get(c) if c in OPTIONAL_COLUMNS else row[c])) for c in COLUMNS
-    )
-    csv.writer(out, lineterminator="\n").writerow(
-        neutralise(v) if c not in FLOAT_COLUMNS | INT_COLUMNS else v for c, v in values
-    )
-    return out.getvalue()
-
-
-def header(columns: tuple[str, ...] = COLUMNS) -> str:
-    """Return the header line of the given columns."""
-    return ",".join(columns) + "\n"
-
-
-HEADER = header()
+    """Return one CSV line of a control row; optional columns absent from it are empty."""
+    return TABLE.line(row)
 
 
 class CsvRowWriter:

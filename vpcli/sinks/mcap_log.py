@@ -25,9 +25,10 @@ import cv2
 import numpy as np
 
 from vpcli import __version__
+from vpcli.closing import ClosedOnExit
 from vpcli.core.records import FrameResult, ImageU8, Layers
 from vpcli.errors import OutputError
-from vpcli.files import ClosedOnExit, part_path, publish
+from vpcli.files import part_path, publish
 from vpcli.sinks.control_series import (
     COLUMNS,
     OPTIONAL_COLUMNS,

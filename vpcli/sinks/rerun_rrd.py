@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +20,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 from PIL import Image as PILImage
 
+from vpcli.closing import ClosedOnExit
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.core.records import FloatArray, FrameResult, ImageU8, Layers, Status
 from vpcli.errors import OutputError
-from vpcli.files import ClosedOnExit, part_path, publish
+from vpcli.files import part_path, publish
 from vpcli.sinks.display import (
     ARROW_QUANTUM_PX,
     FORCE_ARROW_FRACTION_PER_UNIT,
@@ -57,8 +59,6 @@ ENTITY_POTENTIAL = "field/potential"
 """Potential field p (g minus the planar flow on the plane), Arrows2D."""
 ENTITY_PLANAR_FLOW = "field/planar_flow"
 """Planar flow û of the fitted plane motion, Arrows2D."""
-ENTITY_PLOTS = "plots"
-"""Root of the scalar time series."""
 ENTITY_FORCE_X = "plots/force/force_x"
 """Control force, x component (a gap where the status is not ok)."""
 ENTITY_FORCE_Y = "plots/force/force_y"
@@ -73,8 +73,6 @@ ENTITY_PLANE_FRACTION = "plots/plane_fraction"
 """Fraction of the image covered by the dominant plane (0..1)."""
 ENTITY_PARAMS = "params"
 """The pipeline parameters as a TOML text document (static)."""
-ENTITY_MAP = "map"
-"""Root the simulator logs its top-down map, robot pose and path under."""
 
 JPEG_QUALITY = 40
 """JPEG quality of the camera image (0..100); chosen with benchmarks/rrd_size.py (docs/rerun.md)."""
@@ -104,20 +102,23 @@ class RerunSink(ClosedOnExit):
         *,
         recording_name: str,
         params: PipelineParams,
-        top_down: bool = False,
+        views: Sequence[rrb.View] = (),
         images_every: int = 1,
     ) -> None:
         """Open ``<path>.part`` for writing and log the static parts and the blueprint.
 
         ``images_every`` N logs the image layers (camera image, plane, fields) of every N-th
         written frame only, starting with the first; the force arrow and plots keep every frame.
+        ``views`` are more views of the first row, after the camera and field views: a caller
+        that logs its own entities through :attr:`recording` shows them there (the simulator's
+        map).
         """
         if images_every < 1:
             raise ValueError("images_every must be at least 1")
         self.path = Path(path)
         self.part_path = part_path(self.path)
         self.params = params
-        self.top_down = top_down
+        self.views = tuple(views)
         self.images_every = images_every
         self._closed = False
         self._written = 0
@@ -146,11 +147,11 @@ class RerunSink(ClosedOnExit):
 
     @property
     def recording(self) -> rr.RecordingStream:
-        """The recording stream, for extra entities (e.g. the simulator's ``map/...``)."""
+        """The recording stream, for a caller's own entities (the simulator's ``map/...``)."""
         return self._rec
 
     def blueprint(self, image_size: tuple[int, int] | None = None) -> rrb.Blueprint:
-        """Return the layout: camera and field views, time series, optionally the map.
+        """Return the layout: camera and field views (and :attr:`views`), then the time series.
 
         With ``image_size`` (width, height) the camera and field views are framed on the
         image, so arrows reaching past its border do not shrink it in its panel.
@@ -166,9 +167,7 @@ class RerunSink(ClosedOnExit):
             contents=[f"+ /{ENTITY_PLANE}", f"+ /{ENTITY_FIELD}/**"],
             visual_bounds=bounds,
         )
-        spatial: list[rrb.View] = [camera, field]
-        if self.top_down:
-            spatial.append(rrb.Spatial2DView(name="map", origin=ENTITY_MAP))
+        spatial: list[rrb.View] = [camera, field, *self.views]
         plots = [
             rrb.TimeSeriesView(name="control force", origin="plots/force"),
             rrb.TimeSeriesView(name="θ (rad)", contents=[f"+ /{ENTITY_THETA}"]),

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
-from types import TracebackType
 from typing import Protocol
 
 import numpy as np
@@ -57,24 +57,14 @@ class SourceStats:
             self.warnings.append(f"skipped undecodable frame ({where}): {reason}")
 
 
-class FrameSource(Protocol):
-    """An input: a context manager that iterates frames in time order."""
+class FrameSource(AbstractContextManager["FrameSource"], Protocol):
+    """An input: a context manager (``with`` opens and closes it) iterating frames in time order.
+
+    The sources close through :class:`vpcli.closing.ClosedOnExit`.
+    """
 
     name: str
     stats: SourceStats
-
-    def __enter__(self) -> FrameSource:
-        """Open the input."""
-        ...
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close the input."""
-        ...
 
     def __iter__(self) -> Iterator[Frame]:
         """Yield the frames in time order."""

@@ -8,11 +8,11 @@ import logging
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 
 import cv2
 import numpy as np
 
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import DecodeError, InputError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
@@ -122,7 +122,7 @@ def timed_files(files: list[Path], table: TimeTable) -> list[tuple[Path, int]]:
     return [(f, times[f]) for f in ordered]
 
 
-class ImageFolderSource:
+class ImageFolderSource(ClosedOnExit):
     """Frames from image files; frame i has timestamp i / fps, or its time from a table."""
 
     def __init__(
@@ -164,13 +164,8 @@ class ImageFolderSource:
         self._times_ns = [t for _, t in timed]
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Nothing to close."""
+    def close(self) -> None:
+        """Nothing to release: the files are read one at a time."""
 
     def estimated_frames(self) -> int | None:
         """Return the number of image files."""

@@ -13,7 +13,6 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 from mcap.exceptions import EndOfFile, McapError
@@ -22,6 +21,7 @@ from mcap.records import Channel, Header, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import DecodeError, InputError, UsageError
 from vpcli.mcap_budget import BoundedFile, ChunkBudget, chunk_budget
 from vpcli.sources import SourceOptions
@@ -599,7 +599,7 @@ def reorder(items: Iterator[_Item], window: int, max_bytes: int) -> Iterator[_It
         yield heapq.heappop(heap)
 
 
-class McapSource:
+class McapSource(ClosedOnExit):
     """Gray frames of one image topic of an MCAP log (one file or the files of a split log).
 
     Files are merged by log time. With ``time_base="header"`` a frame's time is the
@@ -668,12 +668,7 @@ class McapSource:
         )
         return kind is not None
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Close the files."""
         if self._stack is not None:
             self._stack.close()

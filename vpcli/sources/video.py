@@ -6,7 +6,6 @@ import logging
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import av
@@ -14,6 +13,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import DecodeError, InputError, UsageError
 from vpcli.headers import read_header
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
@@ -78,7 +78,7 @@ def rotate(image: npt.NDArray[np.uint8], rotation_deg: float) -> npt.NDArray[np.
     return np.ascontiguousarray(np.rot90(image, quarter))
 
 
-class VideoSource:
+class VideoSource(ClosedOnExit):
     """Frames of one video stream, gray and upright, with their presentation timestamps.
 
     The frames are turned as the file's display matrix says (the rotation a phone records),
@@ -150,12 +150,7 @@ class VideoSource:
         stream.thread_count = _decoder_threads
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Close the container."""
         if self._container is not None:
             self._container.close()
