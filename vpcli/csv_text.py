@@ -13,7 +13,7 @@ import csv
 import io
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 Format = Callable[[Any], str]
@@ -36,6 +36,11 @@ def plain(value: Any) -> str:
 def safe_text(value: Any) -> str:
     """Format a text value neutralised against spreadsheet formulas."""
     return neutralise(str(value))
+
+
+def field_names(record: type) -> tuple[str, ...]:
+    """Return the field names of a dataclass, in order (the columns of its table)."""
+    return tuple(f.name for f in fields(record))
 
 
 def fixed(decimals: int) -> Format:
@@ -66,6 +71,15 @@ class CsvTable:
     """A CSV layout: the columns in order, each with the format of its values."""
 
     columns: tuple[tuple[str, Format], ...]
+
+    @classmethod
+    def of(cls, names: Iterable[str], formats: Mapping[str, Format] | None = None) -> CsvTable:
+        """Return the table of these columns: ``formats`` by name, :func:`plain` the others."""
+        given = formats or {}
+        unknown = set(given) - set(names := tuple(names))
+        if unknown:
+            raise ValueError(f"formats for unknown columns {sorted(unknown)}")
+        return cls(tuple((name, given.get(name, plain)) for name in names))
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -7,7 +7,8 @@ import os
 import sys
 from collections.abc import Iterable
 from pathlib import Path
-from types import TracebackType
+
+from vpcli.closing import ClosedOnExit
 
 PART_SUFFIX = ".part"
 
@@ -37,7 +38,7 @@ LOCK_NAME = ".vpcli.lock"
 """The lock file a run holds in its output folder while it writes there."""
 
 
-class FolderLock:
+class FolderLock(ClosedOnExit):
     """An exclusive lock on an output folder, held by one run while it writes there.
 
     The lock is an ``fcntl``/``msvcrt`` lock on ``<folder>/.vpcli.lock`` (released by the
@@ -80,12 +81,7 @@ class FolderLock:
         self._fd = fd
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Remove the lock file and release the lock (and the folder, if asked and empty)."""
         if self._fd is None:
             return

@@ -7,9 +7,9 @@ import signal
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
-from types import FrameType, TracebackType
+from types import FrameType
 from typing import Any, Protocol
 
 from vpcli.core.diagnosis import diagnose
@@ -19,21 +19,8 @@ from vpcli.errors import Interrupted, VpcliError
 from vpcli.sources.base import Frame, SourceStats
 
 
-class Sink(Protocol):
+class Sink(AbstractContextManager[Any], Protocol):
     """An output: a context manager with ``write(result)``, finalised on every exit."""
-
-    def __enter__(self) -> Any:
-        """Open the output."""
-        ...
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Finalise the output."""
-        ...
 
     def write(self, result: FrameResult) -> None:
         """Write one analysed frame."""

@@ -11,7 +11,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, overload
 
 from vpcli.config import PipelineParams, params_to_toml
 from vpcli.errors import OutputError, UsageError
@@ -54,20 +54,22 @@ TRIALS_NAME = "trials.csv"
 TRIAL_DIR = "trials"
 """Simulate: folder of every trial's trajectory (with several)."""
 
-SIM_NAMES: tuple[str, ...] = (
-    TRAJECTORY_NAME,
-    PATH_NAME,
-    VIDEO_NAME,
-    MASKS_NAME,
-    CSV_NAME,
-    SIM_RRD_NAME,
-    PARAMS_NAME,
-    SIM_SETTINGS_NAME,
-    TRIALS_NAME,
-    TRIAL_DIR,
-    SUMMARY_NAME,
-)
-"""Every file and folder a simulation run writes."""
+
+class _File:
+    """A file (or folder) of an output folder by name: ``folder.csv`` is its path there."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, folder: None, owner: type[OutputFolder]) -> _File: ...
+
+    @overload
+    def __get__(self, folder: OutputFolder, owner: type[OutputFolder]) -> Path: ...
+
+    def __get__(self, folder: OutputFolder | None, owner: type[OutputFolder]) -> _File | Path:
+        """Return the path in the folder (the descriptor itself on the class)."""
+        return self if folder is None else folder.root / self.name
 
 
 @dataclass(frozen=True)
@@ -75,10 +77,12 @@ class OutputFolder:
     """The output folder of one run: the files (and folders) it writes there."""
 
     root: Path
+    NAMES: ClassVar[tuple[str, ...]] = ()
+    """Every file and folder the run writes, by name."""
 
     def all_files(self) -> tuple[Path, ...]:
-        """Every file and folder the run writes (each kind of run defines it)."""
-        raise NotImplementedError
+        """Every file and folder the run writes."""
+        return tuple(self.root / name for name in self.NAMES)
 
     def check_inputs(self, inputs: Sequence[Path], option: str = "--out") -> None:
         """Raise UsageError when an output (or its ``.part``) is, or holds, an input."""
@@ -95,45 +99,44 @@ class OutputFolder:
 
 @dataclass(frozen=True)
 class RunFolder(OutputFolder):
-    """The files of one analysis run."""
+    """The files of one analysis run (``vpcli analyze``)."""
 
-    @property
-    def csv(self) -> Path:
-        """The control series as CSV."""
-        return self.root / CSV_NAME
-
-    @property
-    def mcap(self) -> Path:
-        """The control series (and layers) as MCAP."""
-        return self.root / MCAP_NAME
-
-    @property
-    def rrd(self) -> Path:
-        """The Rerun recording."""
-        return self.root / RRD_NAME
-
-    @property
-    def params(self) -> Path:
-        """The effective parameters."""
-        return self.root / PARAMS_NAME
-
-    @property
-    def summary(self) -> Path:
-        """The run summary."""
-        return self.root / SUMMARY_NAME
-
-    def all_files(self) -> tuple[Path, ...]:
-        """Every file a run writes."""
-        return (self.csv, self.mcap, self.rrd, self.params, self.summary)
+    NAMES = (CSV_NAME, MCAP_NAME, RRD_NAME, PARAMS_NAME, SUMMARY_NAME)
+    csv = _File(CSV_NAME)
+    mcap = _File(MCAP_NAME)
+    rrd = _File(RRD_NAME)
+    params = _File(PARAMS_NAME)
+    summary = _File(SUMMARY_NAME)
 
 
 @dataclass(frozen=True)
 class SimFolder(OutputFolder):
-    """The files and folders of one simulation run."""
+    """The files and folders of one simulation run (``vpcli simulate``)."""
 
-    def all_files(self) -> tuple[Path, ...]:
-        """Every file and folder a simulation writes (``masks`` and ``trials`` are folders)."""
-        return tuple(self.root / name for name in SIM_NAMES)
+    NAMES = (
+        TRAJECTORY_NAME,
+        PATH_NAME,
+        VIDEO_NAME,
+        MASKS_NAME,
+        CSV_NAME,
+        SIM_RRD_NAME,
+        PARAMS_NAME,
+        SIM_SETTINGS_NAME,
+        TRIALS_NAME,
+        TRIAL_DIR,
+        SUMMARY_NAME,
+    )
+    trajectory = _File(TRAJECTORY_NAME)
+    path_png = _File(PATH_NAME)
+    video = _File(VIDEO_NAME)
+    masks = _File(MASKS_NAME)
+    csv = _File(CSV_NAME)
+    rrd = _File(SIM_RRD_NAME)
+    params = _File(PARAMS_NAME)
+    settings = _File(SIM_SETTINGS_NAME)
+    trials_csv = _File(TRIALS_NAME)
+    trial_dir = _File(TRIAL_DIR)
+    summary = _File(SUMMARY_NAME)
 
 
 def lock_folder(root: Path) -> FolderLock:

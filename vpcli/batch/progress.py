@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Any
 
 from vpcli.batch.plan import RunSettings, Task
 from vpcli.batch.worker import FAILED, NOT_RUN, RunResult
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import VpcliError
 
 
@@ -32,7 +32,7 @@ def estimate_frames(tasks: Sequence[Task], settings: RunSettings) -> list[int] |
     return totals
 
 
-class BatchProgress:
+class BatchProgress(ClosedOnExit):
     """Collects the rows and drives the bar (a no-op without a terminal)."""
 
     def __init__(self, tasks: Sequence[Task], totals: list[int] | None, *, enabled: bool) -> None:
@@ -79,15 +79,10 @@ class BatchProgress:
             self._task = self._progress.add_task("batch", total=self._total, state=self._state())
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Close the bar."""
         if self._progress is not None:
-            self._progress.__exit__(exc_type, exc, tb)
+            self._progress.stop()
 
     def _state(self) -> str:
         """Return the counts shown beside the bar."""

@@ -9,25 +9,14 @@ from pathlib import Path
 from typing import Any
 
 from vpcli.batch.worker import DONE, FAILED, INTERRUPTED, NOT_RUN, SKIPPED, RunResult
-from vpcli.csv_text import CsvTable, plain, significant
+from vpcli.csv_text import CsvTable, field_names, significant
 from vpcli.files import write_text_atomic
 
 CSV_NAME = "batch.csv"
 JSON_NAME = "batch.json"
-TABLE = CsvTable(
-    (
-        ("input", plain),
-        ("run", plain),
-        ("status", plain),
-        ("exit_code", plain),
-        ("frames_read", plain),
-        ("frames_analysed", plain),
-        ("frames_no_plane", plain),
-        ("mean_translation_m", significant(9)),
-        ("mean_rotation_rad", significant(9)),
-        ("elapsed_s", significant(9)),
-        ("error", plain),
-    )
+TABLE = CsvTable.of(
+    field_names(RunResult),
+    dict.fromkeys(("mean_translation_m", "mean_rotation_rad", "elapsed_s"), significant(9)),
 )
 """batch.csv: unknown values empty, floats with 9 significant digits."""
 COLUMNS = TABLE.names

@@ -21,7 +21,7 @@ import typer
 
 from vpcli.commands.common import command_errors
 from vpcli.commands.export import resolve_mcap, run_inputs
-from vpcli.csv_text import CsvTable, fixed, plain
+from vpcli.csv_text import CsvTable, fixed
 from vpcli.errors import InputError, OutputError, UsageError
 from vpcli.files import refuse_overwriting_inputs, write_text_atomic
 
@@ -37,17 +37,9 @@ MASK_SUFFIXES = (".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 INDEX_NAME = "index.csv"
 CSV_NAME = "evaluation.csv"
 PLOT_NAME = "iou.png"
-CSV_TABLE = CsvTable(
-    (
-        ("frame", plain),
-        ("timestamp_ns", plain),
-        ("iou", fixed(6)),
-        ("precision", fixed(6)),
-        ("recall", fixed(6)),
-        ("plane_fraction", fixed(6)),
-        ("truth_fraction", fixed(6)),
-        ("status", plain),
-    )
+_SCORES = ("iou", "precision", "recall", "plane_fraction", "truth_fraction")
+CSV_TABLE = CsvTable.of(
+    ("frame", "timestamp_ns", *_SCORES, "status"), dict.fromkeys(_SCORES, fixed(6))
 )
 """evaluation.csv: one row per scored frame, scores with 6 decimals."""
 MAX_TIME_TOLERANCE_NS = 1_000_000

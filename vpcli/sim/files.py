@@ -14,30 +14,25 @@ import numpy as np
 
 from vpcli.closing import ClosedOnExit
 from vpcli.core.records import ImageU8
-from vpcli.csv_text import CsvTable, fixed, plain
+from vpcli.csv_text import CsvTable, field_names, fixed
 from vpcli.errors import OutputError
 from vpcli.files import part_path, publish, write_text_atomic
 from vpcli.run_folder import MASK_INDEX_NAME
 from vpcli.sim.loop import StepRecord
 
-TRAJECTORY_TABLE = CsvTable(
-    (
-        ("step", plain),
-        ("time_s", fixed(3)),
-        ("x_m", fixed(5)),
-        ("y_m", fixed(5)),
-        ("heading_rad", fixed(6)),
-        ("translation_m", fixed(6)),
-        ("rotation_rad", fixed(6)),
-        ("theta_rad", fixed(6)),
-        ("clearance_m", fixed(4)),
-        ("collided", plain),
-        ("status", plain),
-    )
+TRAJECTORY_TABLE = CsvTable.of(
+    field_names(StepRecord),
+    {
+        "time_s": fixed(3),
+        "x_m": fixed(5),
+        "y_m": fixed(5),
+        **dict.fromkeys(("heading_rad", "translation_m", "rotation_rad", "theta_rad"), fixed(6)),
+        "clearance_m": fixed(4),
+    },
 )
 """trajectory.csv: fixed decimals per column, so byte-identical per seed."""
 
-MASK_INDEX_TABLE = CsvTable((("frame_index", plain), ("timestamp_ns", plain), ("file", plain)))
+MASK_INDEX_TABLE = CsvTable.of(("frame_index", "timestamp_ns", "file"))
 """masks/index.csv: which mask file belongs to which frame and time."""
 
 

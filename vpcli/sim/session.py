@@ -15,21 +15,7 @@ from typing import Any
 from vpcli import __version__
 from vpcli.config import PipelineParams
 from vpcli.files import write_text_atomic
-from vpcli.run_folder import (
-    CSV_NAME,
-    MASKS_NAME,
-    PARAMS_NAME,
-    PATH_NAME,
-    SIM_RRD_NAME,
-    SIM_SETTINGS_NAME,
-    SUMMARY_NAME,
-    TRAJECTORY_NAME,
-    TRIAL_DIR,
-    TRIALS_NAME,
-    VIDEO_NAME,
-    write_json,
-    write_params,
-)
+from vpcli.run_folder import SimFolder, write_json, write_params
 from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_image
 from vpcli.sim.loop import SimParams, SimStep, StepRecord, frame_timestamp_ns
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
@@ -72,11 +58,12 @@ def run_session(
     runner = _TrialRunner(env, sim, params, options, Renderer(env), clearance_map(env))
     results: list[TrialResult] = []
     paths: list[list[StepRecord]] = []
+    out = SimFolder(folder)
     if options.trials > 1:
-        (folder / TRIAL_DIR).mkdir(exist_ok=True)
+        out.trial_dir.mkdir(exist_ok=True)
     for i in range(options.trials):
         if i == 0:
-            result, records = _first_trial(runner, folder, advance, stopped)
+            result, records = _first_trial(runner, out, advance, stopped)
         else:
             result, records = runner.run(i, _progress(advance, stopped))
         if advance is not None and records[-1].collided:
@@ -84,17 +71,13 @@ def run_session(
         results.append(result)
         paths.append(records)
         if options.trials > 1:
-            write_text_atomic(
-                folder / TRIAL_DIR / f"trajectory-{i:03d}.csv", trajectory_csv(records)
-            )
+            write_text_atomic(out.trial_dir / f"trajectory-{i:03d}.csv", trajectory_csv(records))
         if stopped.reason is not None:
             stopped.where = f"in trial {i} after step {records[-1].step}"
             break
     first = paths[0][0]
     start0 = Pose(first.x_m, first.y_m, first.heading_rad)
-    write_image(
-        folder / PATH_NAME, draw_paths(env, paths, start=start0, radius_m=sim.robot_radius_m)
-    )
+    write_image(out.path_png, draw_paths(env, paths, start=start0, radius_m=sim.robot_radius_m))
     summary = summarise(results)
     summary.update(
         {
@@ -112,8 +95,8 @@ def run_session(
         }
     )
     if options.trials > 1:
-        write_text_atomic(folder / TRIALS_NAME, trials_csv(results))
-    write_json(folder / SUMMARY_NAME, summary)
+        write_text_atomic(out.trials_csv, trials_csv(results))
+    write_json(out.summary, summary)
     return results, summary
 
 
@@ -162,27 +145,27 @@ def _progress(
 
 def _first_trial(
     runner: _TrialRunner,
-    folder: Path,
+    out: SimFolder,
     advance: Callable[[int], None] | None,
     stopped: _Stopped,
 ) -> tuple[TrialResult, list[StepRecord]]:
     """Run trial 0 with every per-frame output."""
     env, sim, options = runner.env, runner.sim, runner.options
     header = f"vpcli {__version__} simulate: pipeline parameters"
-    write_params(folder / PARAMS_NAME, runner.params, header=header)
+    write_params(out.params, runner.params, header=header)
     start, _ = trial_start(env, 0, options.seed, options.start_jitter_m, options.heading_jitter_rad)
-    write_json(folder / SIM_SETTINGS_NAME, _settings(env, sim, options, start))
+    write_json(out.settings, _settings(env, sim, options, start))
     progress = _progress(advance, stopped)
     with ExitStack() as stack:
-        video = stack.enter_context(VideoWriter(folder / VIDEO_NAME, dt_s=sim.dt_s))
-        masks = stack.enter_context(MaskWriter(folder / MASKS_NAME))
-        control = stack.enter_context(ControlCsvWriter(folder / CSV_NAME))
+        video = stack.enter_context(VideoWriter(out.video, dt_s=sim.dt_s))
+        masks = stack.enter_context(MaskWriter(out.masks))
+        control = stack.enter_context(ControlCsvWriter(out.csv))
         rrd: RerunSink | None = None
         top: TopDownLogger | None = None
         if options.rrd:
             rrd = stack.enter_context(
                 RerunSink(
-                    folder / SIM_RRD_NAME,
+                    out.rrd,
                     recording_name=f"simulate {env.name}",
                     params=runner.params,
                     views=[map_view()],
@@ -206,7 +189,7 @@ def _first_trial(
             return progress(step)
 
         result, records = runner.run(0, on_step, layers=options.rrd)
-    write_text_atomic(folder / TRAJECTORY_NAME, trajectory_csv(records))
+    write_text_atomic(out.trajectory, trajectory_csv(records))
     return result, records
 
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from vpcli.config import PipelineParams
-from vpcli.csv_text import CsvTable, fixed, plain
+from vpcli.csv_text import CsvTable, field_names, fixed
 from vpcli.sim.loop import SimParams, SimStep, StepRecord, run
 from vpcli.sim.maps import Clearance, EnvMap, Pose
 from vpcli.sim.render import Renderer
@@ -59,18 +59,9 @@ def trial_result(trial: int, seed: int, records: Sequence[StepRecord], dt_s: flo
     )
 
 
-TRIALS_TABLE = CsvTable(
-    (
-        ("trial", plain),
-        ("seed", plain),
-        ("steps", plain),
-        ("collided", plain),
-        ("collision_step", plain),
-        ("distance_m", fixed(4)),
-        ("min_clearance_m", fixed(4)),
-        ("mean_speed_m_s", fixed(4)),
-        ("duration_s", fixed(4)),
-    )
+TRIALS_TABLE = CsvTable.of(
+    field_names(TrialResult),
+    dict.fromkeys(("distance_m", "min_clearance_m", "mean_speed_m_s", "duration_s"), fixed(4)),
 )
 """trials.csv: one line per trial, floats with 4 decimals, no collision step empty."""
 

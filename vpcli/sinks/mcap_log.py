@@ -135,6 +135,19 @@ class McapSinkBase(ClosedOnExit):
         self._writer: Any = None
         self._seq = 0
 
+    def close(self) -> None:
+        """Write the summary and footer, close, and give the file its final name."""
+        if self._file is None:
+            return
+        f, self._file = self._file, None
+        try:
+            if self._writer is not None:
+                self._writer.finish()
+            f.close()
+            publish(self.path)
+        except OSError as exc:
+            raise OutputError.cannot_write(self.path, exc) from exc
+
 
 class McapSink(McapSinkBase):
     """Context manager writing ``analysis.mcap``; the summary is written on every exit."""
@@ -245,19 +258,6 @@ class McapSink(McapSinkBase):
         msg = self._annotation_cls()
         msg.points.append(points)
         return bytes(msg.SerializeToString())
-
-    def close(self) -> None:
-        """Write the summary and footer, close, and give the file its final name."""
-        if self._file is None:
-            return
-        f, self._file = self._file, None
-        try:
-            if self._writer is not None:
-                self._writer.finish()
-            f.close()
-            publish(self.path)
-        except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
 
 
 def read_control_rows(path: Path) -> list[dict[str, Any]]:

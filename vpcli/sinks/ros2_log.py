@@ -22,7 +22,7 @@ import numpy as np
 from vpcli import __version__
 from vpcli.core.records import FrameResult
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import part_path
 from vpcli.sinks.control_series import SERIES, control_row
 from vpcli.sinks.display import downscale, encode_jpeg
 from vpcli.sinks.mcap_log import (
@@ -213,19 +213,6 @@ class Ros2McapSink(McapSinkBase):
         self._writer.write_message(
             topic, self._schemas[topic], message, log_time=t, publish_time=t, sequence=self._seq
         )
-
-    def close(self) -> None:
-        """Write the summary and footer, close, and give the file its final name."""
-        if self._file is None:
-            return
-        f, self._file = self._file, None
-        try:
-            if self._writer is not None:
-                self._writer.finish()
-            f.close()
-            publish(self.path)
-        except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
 
 
 def annotations_message(
