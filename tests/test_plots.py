@@ -18,7 +18,7 @@ from vpcli.commands.iou_plot import figure_png, iou_figure
 from vpcli.core.metrics import FloorScore
 from vpcli.sim.loop import StepRecord
 from vpcli.sim.maps import Pose, load_map
-from vpcli.sim.plot import draw_paths, path_figure
+from vpcli.sim.plot import figure_bgr, path_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,8 +157,9 @@ def test_path_figure_is_in_metres_with_a_scale_a_title_and_a_legend(room: object
     assert first.get_zorder() > line(ax, "paths of trials").get_zorder()
 
 
-def test_draw_paths_renders_a_colour_image(room: object) -> None:
-    image = draw_paths(room, [[record(i, 1.2 + 0.1 * i, 1.2) for i in range(30)]])  # type: ignore[arg-type]
+def test_path_figure_renders_as_a_colour_image(room: object) -> None:
+    fig = path_figure(room, [[record(i, 1.2 + 0.1 * i, 1.2) for i in range(30)]])  # type: ignore[arg-type]
+    image = figure_bgr(fig)
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert image.shape[1] == 1050
     # the path's blue (BGR 0x9c, 0x4e, 0x1f) is in the picture

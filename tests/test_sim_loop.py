@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,9 +12,10 @@ import pytest
 from vpcli.errors import InputError, UsageError
 from vpcli.sim.loop import (
     SimParams,
+    StepRecord,
     perturb,
     plane_corruptor,
-    run_records,
+    run,
     sim_pipeline_params,
 )
 from vpcli.sim.maps import CameraParams, EnvMap, Pose, clearance_map, load_map
@@ -21,6 +23,11 @@ from vpcli.sim.robot import first_contact, move
 from vpcli.sim.trials import summarise, trial_result
 
 MPP = 0.05
+
+
+def run_records(*args: Any, **kwargs: Any) -> list[StepRecord]:
+    """Run one trial of the closed loop and return its records."""
+    return [step.record for step in run(*args, **kwargs)]
 
 
 def corridor(obstacle: str | None) -> EnvMap:

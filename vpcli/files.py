@@ -23,6 +23,30 @@ def publish(path: Path) -> None:
     part_path(path).replace(path)
 
 
+class PartFileWriter(ClosedOnExit):
+    """An output written as ``<path>.part``: ``close()`` completes it and gives it its name.
+
+    A subclass defines :meth:`_complete` (finish and close the file; False when it is not
+    open: never opened, or closed already), so ``close()`` is idempotent.
+    """
+
+    path: Path
+
+    def _complete(self) -> bool:
+        """Finish and close the file under its temporary name; False when it is not open."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Complete the file and move it to its final name; idempotent."""
+        from vpcli.errors import OutputError
+
+        try:
+            if self._complete():
+                publish(self.path)
+        except OSError as exc:
+            raise OutputError.cannot_write(self.path, exc) from exc
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write a small text file under its temporary name, then move it into place."""
     from vpcli.errors import OutputError

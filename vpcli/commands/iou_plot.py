@@ -32,26 +32,20 @@ def iou_figure(scores: Sequence[FloorScore], *, title: str) -> Figure:
     # IoU <= precision and IoU <= recall, and they are equal when the other is 1: IoU is
     # drawn wide underneath, precision and recall dashed and dotted on top of it.
     ax.plot(times, iou, color=IOU_COLOUR, lw=3.2, label="IoU", zorder=2, marker=marker)
-    ax.plot(
-        times,
-        [s.precision for s in scores],
-        color=PRECISION_COLOUR,
-        lw=1.5,
-        ls=(0, (5, 3)),
-        label="precision",
-        zorder=3,
-        marker=marker,
-    )
-    ax.plot(
-        times,
-        [s.recall for s in scores],
-        color=RECALL_COLOUR,
-        lw=2.0,
-        ls=(0, (1, 2)),
-        label="recall",
-        zorder=3,
-        marker=marker,
-    )
+    for label, values, colour, width, dashes in (
+        ("precision", [s.precision for s in scores], PRECISION_COLOUR, 1.5, (5, 3)),
+        ("recall", [s.recall for s in scores], RECALL_COLOUR, 2.0, (1, 2)),
+    ):
+        ax.plot(
+            times,
+            values,
+            color=colour,
+            lw=width,
+            ls=(0, dashes),
+            label=label,
+            zorder=3,
+            marker=marker,
+        )
     ax.axhline(mean, color=IOU_COLOUR, lw=1, ls="-.", label=f"mean IoU {mean:.3f}", zorder=1)
     lost = [(t, s.iou) for t, s in zip(times, scores, strict=True) if s.no_plane]
     if lost:

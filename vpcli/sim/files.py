@@ -16,7 +16,7 @@ from vpcli.closing import ClosedOnExit
 from vpcli.core.records import ImageU8
 from vpcli.csv_text import CsvTable, field_names, fixed
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish, write_text_atomic
+from vpcli.files import PartFileWriter, part_path, write_text_atomic
 from vpcli.run_folder import MASK_INDEX_NAME
 from vpcli.sim.loop import StepRecord
 
@@ -51,7 +51,7 @@ def write_image(path: Path, image: np.ndarray) -> None:
         raise OutputError(f"cannot write {path}")
 
 
-class VideoWriter(ClosedOnExit):
+class VideoWriter(PartFileWriter):
     """Writes gray frames as H.264 (libx264, yuv420p) mp4 with pts = frame index * dt.
 
     The file is ``<path>.part`` until ``close`` has written its index.
@@ -100,21 +100,19 @@ class VideoWriter(ClosedOnExit):
             raise OutputError(f"cannot write {self.path}: {exc}") from None
         self.frames += 1
 
-    def close(self) -> None:
-        """Flush the encoder and close the file; idempotent."""
+    def _complete(self) -> bool:
+        """Flush the encoder and close the container."""
         if self._container is None:
-            return
+            return False
         container, self._container = self._container, None
         try:
             if self._stream is not None:
                 for packet in self._stream.encode(None):
                     container.mux(packet)
             container.close()
-            publish(self.path)
         except av.FFmpegError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
-        except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
+        return True
 
 
 class MaskWriter(ClosedOnExit):

@@ -133,6 +133,35 @@ def perturb(value: float, error: float, rng: np.random.Generator) -> float:
     return value * (1.0 + error * (2.0 * float(rng.random()) - 1.0))
 
 
+COLLISION = "collision"
+"""The status of the last record of a trial that touched an obstacle."""
+
+
+def step_record(
+    step: int,
+    dt_s: float,
+    pose: Pose,
+    clearance: Clearance,
+    motion: tuple[float, float, float],
+    status: str,
+) -> StepRecord:
+    """Return the record of the pose at frame ``step`` and the motion (T, R, θ) run from it."""
+    translation_m, rotation_rad, theta_rad = motion
+    return StepRecord(
+        step,
+        step * dt_s,
+        pose.x_m,
+        pose.y_m,
+        pose.heading_rad,
+        translation_m,
+        rotation_rad,
+        theta_rad,
+        clearance.at(pose.x_m, pose.y_m),
+        status == COLLISION,
+        status,
+    )
+
+
 def run(
     env: EnvMap,
     sim: SimParams,
@@ -185,65 +214,12 @@ def run(
         last_t, last_r, last_theta = t_cmd, r_cmd, theta
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
-        here = clearance.at(pose.x_m, pose.y_m)
-        record = StepRecord(
-            step=k,
-            time_s=k * sim.dt_s,
-            x_m=pose.x_m,
-            y_m=pose.y_m,
-            heading_rad=pose.heading_rad,
-            translation_m=t_exec,
-            rotation_rad=r_exec,
-            theta_rad=theta,
-            clearance_m=here,
-            collided=False,
-            status=status,
-        )
+        record = step_record(k, sim.dt_s, pose, clearance, (t_exec, r_exec, theta), status)
         yield SimStep(record=record, frame=frame, result=result)
         nxt = move(pose, t_exec, r_exec)
         contact = first_contact(pose, nxt, clearance, radius_m=sim.robot_radius_m)
         if contact is not None:
-            yield SimStep(
-                record=StepRecord(
-                    step=k + 1,
-                    time_s=(k + 1) * sim.dt_s,
-                    x_m=contact.x_m,
-                    y_m=contact.y_m,
-                    heading_rad=contact.heading_rad,
-                    translation_m=0.0,
-                    rotation_rad=0.0,
-                    theta_rad=0.0,
-                    clearance_m=clearance.at(contact.x_m, contact.y_m),
-                    collided=True,
-                    status="collision",
-                ),
-                frame=None,
-                result=None,
-            )
+            record = step_record(k + 1, sim.dt_s, contact, clearance, (0.0, 0.0, 0.0), COLLISION)
+            yield SimStep(record=record, frame=None, result=None)
             return
         pose = nxt
-
-
-def run_records(
-    env: EnvMap,
-    sim: SimParams,
-    pipeline_params: PipelineParams,
-    *,
-    rng: np.random.Generator,
-    start: Pose | None = None,
-    renderer: Renderer | None = None,
-    clearance: Clearance | None = None,
-) -> list[StepRecord]:
-    """Run one trial and return only its records."""
-    return [
-        s.record
-        for s in run(
-            env,
-            sim,
-            pipeline_params,
-            rng=rng,
-            start=start,
-            renderer=renderer,
-            clearance=clearance,
-        )
-    ]

@@ -144,17 +144,11 @@ def path_figure(
     return fig
 
 
-def draw_paths(
-    env: EnvMap,
-    paths: Sequence[Sequence[StepRecord]],
-    *,
-    start: Pose | None = None,
-    radius_m: float = 0.0,
-) -> npt.NDArray[np.uint8]:
-    """Return a BGR image of :func:`path_figure`, rendered with matplotlib's Agg."""
+def figure_bgr(fig: Figure) -> npt.NDArray[np.uint8]:
+    """Return a figure (:func:`path_figure`) as a BGR image, rendered with matplotlib's Agg."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    canvas = FigureCanvasAgg(path_figure(env, paths, start=start, radius_m=radius_m))
+    canvas = FigureCanvasAgg(fig)
     canvas.draw()  # type: ignore[no-untyped-call]
     rgba = np.asarray(canvas.buffer_rgba())  # type: ignore[no-untyped-call]
     return np.ascontiguousarray(rgba[..., 2::-1], dtype=np.uint8)

@@ -19,7 +19,7 @@ from vpcli.run_folder import SimFolder, write_json, write_params
 from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_image
 from vpcli.sim.loop import SimParams, SimStep, StepRecord, frame_timestamp_ns
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
-from vpcli.sim.plot import draw_paths
+from vpcli.sim.plot import figure_bgr, path_figure
 from vpcli.sim.render import Renderer
 from vpcli.sim.topdown import TopDownLogger, map_view
 from vpcli.sim.trials import TrialResult, run_trial, summarise, trial_start, trials_csv
@@ -77,7 +77,8 @@ def run_session(
             break
     first = paths[0][0]
     start0 = Pose(first.x_m, first.y_m, first.heading_rad)
-    write_image(out.path_png, draw_paths(env, paths, start=start0, radius_m=sim.robot_radius_m))
+    figure = path_figure(env, paths, start=start0, radius_m=sim.robot_radius_m)
+    write_image(out.path_png, figure_bgr(figure))
     summary = summarise(results)
     summary.update(
         {

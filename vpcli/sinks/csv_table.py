@@ -8,11 +8,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import IO, Any
 
-from vpcli.closing import ClosedOnExit
 from vpcli.core.records import FrameResult
 from vpcli.csv_text import CsvTable, Format, format_float, plain, safe_text
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import PartFileWriter, part_path
 from vpcli.sinks.control_series import SERIES, Kind, control_row
 
 _FORMATS: dict[Kind, Format] = {"int": plain, "float": format_float, "str": safe_text}
@@ -42,7 +41,7 @@ class CsvRowWriter:
         self._stream.write(format_row(row))
 
 
-class ControlCsvWriter(ClosedOnExit):
+class ControlCsvWriter(PartFileWriter):
     """Context manager writing ``analysis.csv``; the file is complete after every row."""
 
     def __init__(self, path: Path) -> None:
@@ -70,13 +69,10 @@ class ControlCsvWriter(ClosedOnExit):
             raise OutputError.cannot_write(self.path, exc) from None
         self.rows += 1
 
-    def close(self) -> None:
-        """Close the file and give it its final name."""
+    def _complete(self) -> bool:
+        """Close the file."""
         if self._file is None:
-            return
+            return False
         f, self._file = self._file, None
-        try:
-            f.close()
-            publish(self.path)
-        except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+        f.close()
+        return True

@@ -25,10 +25,9 @@ import cv2
 import numpy as np
 
 from vpcli import __version__
-from vpcli.closing import ClosedOnExit
 from vpcli.core.records import FrameResult, ImageU8, Layers
 from vpcli.errors import OutputError
-from vpcli.files import part_path, publish
+from vpcli.files import PartFileWriter, part_path
 from vpcli.sinks.control_series import (
     COLUMNS,
     OPTIONAL_COLUMNS,
@@ -112,7 +111,7 @@ def field_segments(layers: Layers, grid_step_px: int) -> dict[str, np.ndarray]:
     return {name: arrow_segments(origins, v) for name, v in vectors.items()}
 
 
-class McapSinkBase(ClosedOnExit):
+class McapSinkBase(PartFileWriter):
     """What both MCAP writers (Foxglove's encodings and ROS 2's) are given and keep."""
 
     def __init__(
@@ -135,18 +134,15 @@ class McapSinkBase(ClosedOnExit):
         self._writer: Any = None
         self._seq = 0
 
-    def close(self) -> None:
-        """Write the summary and footer, close, and give the file its final name."""
+    def _complete(self) -> bool:
+        """Write the summary and footer and close the file."""
         if self._file is None:
-            return
+            return False
         f, self._file = self._file, None
-        try:
-            if self._writer is not None:
-                self._writer.finish()
-            f.close()
-            publish(self.path)
-        except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from exc
+        if self._writer is not None:
+            self._writer.finish()
+        f.close()
+        return True
 
 
 class McapSink(McapSinkBase):
