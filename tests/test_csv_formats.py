@@ -152,7 +152,7 @@ def mask_index(folder: Path) -> str:
     with MaskWriter(folder) as masks:
         for i in range(5):
             masks.write(np.full((4, 6), 255 * (i % 2), np.uint8), 3 * i, 100_000_000 * 3 * i)
-    return (folder / "index.csv").read_text(encoding="utf-8")
+    return (folder / "index.csv").read_bytes().decode("utf-8")
 
 
 def control_csv(path: Path) -> str:
@@ -162,7 +162,7 @@ def control_csv(path: Path) -> str:
     with ControlCsvWriter(path) as writer:
         for result in frame_results():
             writer.write(result)
-    return path.read_text(encoding="utf-8")
+    return path.read_bytes().decode("utf-8")
 
 
 def written(tmp_path: Path, name: str) -> str:
