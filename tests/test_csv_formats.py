@@ -209,3 +209,12 @@ def test_golden_files_hold_the_awkward_values() -> None:
     batch = (GOLDEN / "batch.csv").read_text(encoding="utf-8")
     assert '"a,b.mp4"' in batch and '"say ""hi"".mp4"' in batch and '"two\nlines"' in batch
     assert len((GOLDEN / "trials.csv").read_text(encoding="utf-8").splitlines()) == ROWS + 1
+
+
+def test_a_trial_without_moves_writes_its_distance_as_a_float() -> None:
+    """A one-step trial has no move: its distance is 0.0 (float), written ``0.0000``."""
+    from vpcli.sim.trials import trial_result, trials_csv
+
+    result = trial_result(0, 3, step_records()[:1], 0.1)
+    assert isinstance(result.distance_m, float)
+    assert trials_csv([result]).splitlines()[1].split(",")[5] == "0.0000"
