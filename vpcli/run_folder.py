@@ -35,6 +35,11 @@ PARAMS_NAME = "params.toml"
 SUMMARY_NAME = "summary.json"
 """The run summary (analyze and simulate)."""
 
+BATCH_CSV_NAME = "batch.csv"
+"""Batch: one row per input, in the batch's folder."""
+BATCH_JSON_NAME = "batch.json"
+"""Batch: the same rows with the batch's counts and settings."""
+
 TRAJECTORY_NAME = "trajectory.csv"
 """Simulate: trial 0's pose, command and clearance per step."""
 PATH_NAME = "path.png"

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from vpcli import __version__
 from vpcli.config import PipelineParams
 from vpcli.errors import InputError, UsageError
+from vpcli.run_folder import BATCH_CSV_NAME, BATCH_JSON_NAME
 from vpcli.sources import MCAP_SUFFIXES, FrameSelection, SourceOptions, rosbag2_parts
 from vpcli.sources.calibration import Calibration
 
@@ -27,7 +28,7 @@ VIDEO_SUFFIXES = (
 )  # fmt: skip
 """File suffixes taken as videos when a folder of inputs is expanded."""
 
-RESERVED_NAMES = frozenset({"batch.csv", "batch.json", "", ".", ".."})
+RESERVED_NAMES = frozenset({BATCH_CSV_NAME, BATCH_JSON_NAME, "", ".", ".."})
 
 
 @dataclass(frozen=True)

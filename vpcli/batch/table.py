@@ -11,9 +11,10 @@ from typing import Any
 from vpcli.batch.worker import DONE, FAILED, INTERRUPTED, NOT_RUN, SKIPPED, RunResult
 from vpcli.csv_text import CsvTable, field_names, significant
 from vpcli.files import write_text_atomic
+from vpcli.run_folder import BATCH_CSV_NAME, BATCH_JSON_NAME
 
-CSV_NAME = "batch.csv"
-JSON_NAME = "batch.json"
+CSV_NAME = BATCH_CSV_NAME
+JSON_NAME = BATCH_JSON_NAME
 TABLE = CsvTable.of(
     field_names(RunResult),
     dict.fromkeys(("mean_translation_m", "mean_rotation_rad", "elapsed_s"), significant(9)),

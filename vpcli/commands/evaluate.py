@@ -24,6 +24,7 @@ from vpcli.commands.export import resolve_mcap, run_inputs
 from vpcli.csv_text import CsvTable, fixed
 from vpcli.errors import InputError, OutputError, UsageError
 from vpcli.files import refuse_overwriting_inputs, write_text_atomic
+from vpcli.run_folder import MASKS_NAME
 
 if TYPE_CHECKING:
     import numpy as np
@@ -320,7 +321,7 @@ def _indexed_masks(truth: Path) -> list[Path]:
 def _default_truth(analysis: Path, mcap: Path) -> Path:
     """Return ``masks/`` beside the analysis (a simulator run folder), or raise."""
     folder = analysis if analysis.is_dir() else mcap.parent
-    candidate = folder / "masks"
+    candidate = folder / MASKS_NAME
     if candidate.is_dir():
         return candidate
     raise UsageError("give the ground-truth masks with --truth FOLDER")
