@@ -218,3 +218,15 @@ def test_a_trial_without_moves_writes_its_distance_as_a_float() -> None:
     result = trial_result(0, 3, step_records()[:1], 0.1)
     assert isinstance(result.distance_m, float)
     assert trials_csv([result]).splitlines()[1].split(",")[5] == "0.0000"
+
+
+def test_table_refuses_unknown_format_columns_and_rows_of_another_length() -> None:
+    """A format for a column the table lacks, or a row of the wrong length, is a ValueError."""
+    from vpcli.csv_text import CsvTable, fixed
+
+    with pytest.raises(ValueError, match="unknown columns"):
+        CsvTable.of(("a", "b"), {"c": fixed(1)})
+    table = CsvTable.of(("a", "b"), {"b": fixed(1)})
+    assert table.text([(1, 2), {"a": "x"}]) == "a,b\n1,2.0\nx,\n"
+    with pytest.raises(ValueError, match="1 values for 2 columns"):
+        table.line([1])
