@@ -7,7 +7,8 @@ import os
 import sys
 from collections.abc import Iterable
 from pathlib import Path
-from types import TracebackType
+
+from vpcli.closing import ClosedOnExit
 
 PART_SUFFIX = ".part"
 
@@ -22,31 +23,46 @@ def publish(path: Path) -> None:
     part_path(path).replace(path)
 
 
-class ClosedOnExit:
-    """Base of the output writers: leaving the ``with`` block calls ``close()``, always.
+class PartFileWriter(ClosedOnExit):
+    """An output written as ``<path>.part``: ``close()`` completes it and gives it its name.
 
-    So a file is finalised also when the run stops on an error or an interrupt.
+    A subclass defines :meth:`_complete` (finish and close the file; False when it is not
+    open: never opened, or closed already), so ``close()`` is idempotent.
     """
 
-    def close(self) -> None:
-        """Finalise the output (each writer defines it)."""
+    path: Path
+
+    def _complete(self) -> bool:
+        """Finish and close the file under its temporary name; False when it is not open."""
         raise NotImplementedError
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close on any exit."""
-        self.close()
+    def close(self) -> None:
+        """Complete the file and move it to its final name; idempotent."""
+        from vpcli.errors import OutputError
+
+        try:
+            if self._complete():
+                publish(self.path)
+        except OSError as exc:
+            raise OutputError.cannot_write(self.path, exc) from exc
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a small text file under its temporary name, then move it into place."""
+    from vpcli.errors import OutputError
+
+    try:
+        part_path(path).write_text(text, encoding="utf-8")
+        publish(path)
+    except OSError as exc:
+        raise OutputError.cannot_write(path, exc) from exc
 
 
 LOCK_NAME = ".vpcli.lock"
 """The lock file a run holds in its output folder while it writes there."""
 
 
-class FolderLock:
+class FolderLock(ClosedOnExit):
     """An exclusive lock on an output folder, held by one run while it writes there.
 
     The lock is an ``fcntl``/``msvcrt`` lock on ``<folder>/.vpcli.lock`` (released by the
@@ -89,12 +105,7 @@ class FolderLock:
         self._fd = fd
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Remove the lock file and release the lock (and the folder, if asked and empty)."""
         if self._fd is None:
             return
