@@ -270,7 +270,7 @@ SPECS: tuple[SceneSpec, ...] = (
         seed=11,
         appearance=Appearance(floor=ASPHALT, sky=FLAT_SKY, lane_marks=LANES),
         vehicle=MovingBox(8.0 + 2.1, 0.0, 0.0),
-        truth="floor = road and lane marks; the vehicle (Frame.mover_mask) and sky not",
+        truth="floor = road and lane marks; the vehicle (RenderedFrame.mover_mask) and sky not",
     ),
     street(
         "large-steps",

@@ -131,7 +131,7 @@ def check_image_bomb(kind: str, size: tuple[int, int], data: bytes) -> None:
         assert not must_refuse, f"{kind} {size} decoded from a message"
     except DecodeError as exc:
         assert not must_refuse or "over the budget" in str(exc), str(exc)
-    from vpcli.commands.evaluate import read_mask
+    from vpcli.evaluation import read_mask
 
     try:
         read_mask(folder / f"bomb.{kind}")

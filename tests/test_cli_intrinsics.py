@@ -15,7 +15,8 @@ from vpcli.core.control import STOP
 from vpcli.core.records import FrameResult, Status
 from vpcli.sinks.control_series import COLUMNS
 from vpcli.sinks.csv_table import ControlCsvWriter, format_row
-from vpcli.sinks.mcap_log import McapSink, read_control_rows
+from vpcli.readers import read_control_rows
+from vpcli.sinks.mcap_log import McapSink
 
 runner = CliRunner()
 

@@ -521,12 +521,12 @@ def test_a_closed_pipe_stays_quiet(analysed: Path) -> None:
 
 
 def test_a_bug_is_one_line_without_debug(analysed: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import vpcli.sinks.mcap_log as mcap_log  # export imports its reader when it runs
+    import vpcli.readers as readers  # export imports its reader when it runs
 
     def boom(_path: Path) -> list[dict[str, object]]:
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(mcap_log, "read_control_rows", boom)
+    monkeypatch.setattr(readers, "read_control_rows", boom)
     result = invoke("export", str(analysed))
     assert_one_line_error(result, 1, "internal error: RuntimeError: boom (a bug in vpcli")
     monkeypatch.setenv("VPCLI_DEBUG", "1")

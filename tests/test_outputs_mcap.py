@@ -271,7 +271,7 @@ def test_mcap_ros2_support_decodes_every_message(ros2_run: Path) -> None:
                 assert decoded.encoding == "mono8" and decoded.step == decoded.width
                 planes.append(np.frombuffer(bytes(decoded.data), np.uint8).reshape(120, 160))
     assert count == dict.fromkeys(ROS2_TOPICS, 11)
-    from vpcli.sinks.mcap_log import read_plane_images
+    from vpcli.readers import read_plane_images
 
     foxglove = [p for _t, p in read_plane_images(ros2_run / "foxglove" / "analysis.mcap")]
     assert len(foxglove) == len(planes)
@@ -394,7 +394,7 @@ def test_shipped_layouts_use_topics_and_fields_vpcli_writes(name: str, ros2_run:
 
 def test_planes_read_back_from_a_ros2_mcap(ros2_run: Path) -> None:
     """The planes of a --ros2 file read back as those of the Foxglove file (for evaluate)."""
-    from vpcli.sinks.mcap_log import read_plane_images
+    from vpcli.readers import read_plane_images
 
     ros = list(read_plane_images(ros2_run / "ros2" / "analysis.mcap"))
     fox = list(read_plane_images(ros2_run / "foxglove" / "analysis.mcap"))

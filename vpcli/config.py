@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -17,11 +17,6 @@ from typing import Any, Literal, TypeVar, get_args
 
 from vpcli.errors import UsageError
 from vpcli.limits import LimitsParams
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 FlowMethod = Literal["dis", "farneback", "lk"]
 DisPreset = Literal["ultrafast", "fast", "medium"]

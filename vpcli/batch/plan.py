@@ -18,7 +18,7 @@ from vpcli.sources import MCAP_SUFFIXES, FrameSelection, SourceOptions, rosbag2_
 from vpcli.sources.calibration import Calibration
 
 if TYPE_CHECKING:
-    from vpcli.commands.analyze import OutputOptions
+    from vpcli.analysis import OutputOptions
 from vpcli.sources.images import IMAGE_SUFFIXES, natural_key
 
 VIDEO_SUFFIXES = (

@@ -16,7 +16,7 @@ def estimate_frames(tasks: Sequence[Task], settings: RunSettings) -> list[int] |
 
     An input that cannot be opened counts 0 (its run fails at once).
     """
-    from vpcli.commands.analyze import _selected_total
+    from vpcli.analysis import selected_total
     from vpcli.sources import open_source
 
     totals = []
@@ -28,7 +28,7 @@ def estimate_frames(tasks: Sequence[Task], settings: RunSettings) -> list[int] |
             n = 0
         if n is None:
             return None
-        totals.append(_selected_total(n, settings.selection))
+        totals.append(selected_total(n, settings.selection))
     return totals
 
 

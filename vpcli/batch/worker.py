@@ -71,7 +71,7 @@ def run_task(
     on_frame: Callable[[], None] | None = None,
 ) -> RunResult:
     """Analyse one input into its run folder; every error becomes the row's status."""
-    from vpcli.commands.analyze import analyze_into
+    from vpcli.analysis import analyze_into
     from vpcli.commands.outputs import RunFolder
     from vpcli.sources import open_source
 
@@ -89,7 +89,6 @@ def run_task(
             force=True,
             layers=settings.layers,
             rrd=settings.rrd,
-            quiet=True,
             command=command,
             camera=settings.camera,
             outputs=settings.outputs,

@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import itertools
 import sys
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import nullcontext
-from dataclasses import dataclass
+from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from vpcli import __version__
+from vpcli.analysis import OutputOptions, Progress, analyze_into, open_run
 from vpcli.commands.common import (
     OUTPUTS_PANEL,
     ForceOption,
@@ -21,21 +18,14 @@ from vpcli.commands.common import (
     RrdOption,
     command_errors,
 )
-from vpcli.commands.outputs import (
-    RunFolder,
-    lock_folder,
-    prepare_folder,
-    write_params,
-    write_summary,
-)
-from vpcli.config import PipelineParams, load_params, params_to_toml
-from vpcli.errors import InputError, UsageError, VpcliError
+from vpcli.commands.outputs import RunFolder
+from vpcli.config import PipelineParams, load_params
+from vpcli.errors import UsageError
 
 if TYPE_CHECKING:
-    from vpcli.run import RunSummary, Sink, StopRequest
-    from vpcli.sources import Frame, FrameSelection, SourceOptions
-    from vpcli.sources.base import SourceStats
-    from vpcli.sources.calibration import Calibration, IntrinsicsChoice
+    from vpcli.run import RunSummary
+    from vpcli.sources import FrameSelection, SourceOptions
+    from vpcli.sources.calibration import Calibration
 
 # The pipeline, sources and sinks (numpy, OpenCV, PyAV, rerun) are imported when the command
 # runs, so that `vpcli --help` and `--version` start fast (docs/benchmarks-startup.md).
@@ -476,8 +466,6 @@ def analyze(
     ] = None,
 ) -> None:
     """Analyse a video, image folder or MCAP log: control force, T and R for every frame."""
-    from vpcli.sources import open_source
-
     params, selection, options, requested = run_settings(locals())
     outputs = output_options(locals())
     check_input_options(
@@ -490,10 +478,7 @@ def analyze(
             "--ignore-rotation": ("video", ignore_rotation),
         },
     )
-    source = open_source(inputs, options)
-    folder = RunFolder(out if out is not None else Path("runs") / source.name)
-    read = (config, calibration, timestamps)
-    folder.check_inputs([*inputs, *(p for p in read if p is not None)])
+    source, folder = open_run(inputs, out, options, read=(config, calibration, timestamps))
     summary, error = analyze_into(
         source,
         params,
@@ -502,10 +487,10 @@ def analyze(
         force=force,
         layers=layers,
         rrd=rrd,
-        quiet=quiet,
         outputs=outputs,
         command=" ".join(["vpcli", "analyze", *sys.argv[2:]]) if len(sys.argv) > 1 else "",
         camera=requested,
+        progress=progress_display(quiet),
     )
     if not quiet:
         print_summary(summary, folder, rrd=rrd)
@@ -526,240 +511,6 @@ def check_input_options(inputs: list[Path], given: dict[str, tuple[str, bool]]) 
             raise UsageError(
                 f"{option} applies to {KIND_NAMES[kind]} only, and {inputs[0]} is not one"
             )
-
-
-def analyze_into(
-    source: Any,
-    params: PipelineParams,
-    selection: FrameSelection,
-    folder: RunFolder,
-    *,
-    force: bool,
-    layers: bool,
-    rrd: bool,
-    quiet: bool,
-    outputs: OutputOptions | None = None,
-    command: str = "",
-    camera: Calibration | None = None,
-    stop: StopRequest | None = None,
-    on_frame: Callable[[], None] | None = None,
-    summary_extra: Mapping[str, Any] | None = None,
-) -> tuple[RunSummary, BaseException | None]:
-    """Run one analysis into a run folder; return the summary and the error that stopped it.
-
-    ``stop`` replaces the SIGINT/SIGTERM handlers (a batch worker's own stop flag);
-    ``on_frame`` is called after every frame; ``summary_extra`` is added to summary.json.
-    """
-    from vpcli.commands.progress import progress_bar, progress_enabled
-    from vpcli.core.pipeline import Pipeline
-    from vpcli.run import run_analysis, stop_on_signals
-    from vpcli.sources import select
-
-    with source, lock_folder(folder.root):
-        seen = _Seen(iter(source))
-        first, frames = peek(select(seen, selection))
-        choice = resolve_intrinsics(camera, source, first)
-        opts = outputs or OutputOptions()
-        pipeline = Pipeline(
-            params, layers=layers or rrd or opts.images, intrinsics=choice.intrinsics
-        )
-        prepare_folder(folder, force=force)
-        from vpcli.sinks.csv_table import ControlCsvWriter
-
-        header = f"vpcli {__version__} effective parameters\ninput: {source.name}"
-        # The MCAP records the parameters without the command line, so that the same
-        # input and parameters give the same bytes whatever --out or the paths typed.
-        params_toml = params_to_toml(params, header=header)
-        if command:
-            header += f"\ncommand: {command}"
-        write_params(folder.params, params, header=header)
-        sinks: list[Sink] = [
-            ControlCsvWriter(folder.csv),
-            opts.mcap_sink(
-                folder.mcap,
-                layers=layers,
-                grid_step_px=params.field.grid_step_px,
-                metadata={
-                    "vpcli_version": __version__,
-                    "input": source.name,
-                    "params_toml": params_toml,
-                },
-            ),
-        ]
-        if rrd:
-            from vpcli.sinks.rerun_rrd import RerunSink
-
-            sinks.append(
-                RerunSink(
-                    folder.rrd,
-                    recording_name=source.name,
-                    params=params,
-                    images_every=opts.rrd_images_every,
-                )
-            )
-        total = source.estimated_frames()
-        if total is not None:
-            total = _selected_total(total, selection)
-        with (
-            stop_on_signals() if stop is None else nullcontext(stop) as stop_request,
-            progress_bar(
-                f"analyze {source.name}", total, enabled=progress_enabled(quiet)
-            ) as advance,
-        ):
-
-            def frame_done(_frame: object) -> None:
-                advance(1)
-                if on_frame is not None:
-                    on_frame()
-
-            summary, error = run_analysis(
-                frames,
-                pipeline,
-                sinks,
-                stats=source.stats,
-                on_frame=frame_done,
-                stop=stop_request,
-            )
-        summary.intrinsics = choice.record
-        summary.warnings.extend(choice.warnings)
-        if error is None and summary.frames_read == 0:
-            error = InputError(_no_frames(seen, selection, source.stats))
-        data = summary.to_dict()
-        data["input"] = source.name
-        data.update(summary_extra or {})
-        if error is not None and not summary.stopped_early:
-            data["error"] = str(error)
-        data["outputs"] = [p.name for p in (folder.csv, folder.mcap, folder.rrd) if p.exists()]
-        write_summary(folder.summary, data)
-    return summary, error
-
-
-@dataclass(frozen=True)
-class OutputOptions:
-    """What the MCAP and the recording hold beyond the control series."""
-
-    images: bool = False
-    image_scale: float = 1.0
-    ros2: bool = False
-    rrd_images_every: int = 1
-
-    def validate(self) -> OutputOptions:
-        """Raise UsageError on an out-of-range value; return self."""
-        if not 0.0 < self.image_scale <= 1.0:
-            raise UsageError(f"--image-scale must be in (0, 1], got {self.image_scale}")
-        if self.rrd_images_every < 1:
-            raise UsageError(f"--rrd-images-every must be at least 1, got {self.rrd_images_every}")
-        return self
-
-    def mcap_sink(
-        self, path: Path, *, layers: bool, grid_step_px: int, metadata: dict[str, str]
-    ) -> Sink:
-        """Return the MCAP sink: Foxglove's JSON/protobuf, or ROS 2 CDR with ``ros2``."""
-        if self.ros2:
-            from vpcli.sinks.ros2_log import Ros2McapSink
-
-            cls: Any = Ros2McapSink
-        else:
-            from vpcli.sinks.mcap_log import McapSink
-
-            cls = McapSink
-        return cls(  # type: ignore[no-any-return]
-            path,
-            layers=layers,
-            images=self.images,
-            image_scale=self.image_scale,
-            grid_step_px=grid_step_px,
-            metadata=metadata,
-        )
-
-
-class _Seen:
-    """Passes a source's frames through, counting them and keeping the last one's time."""
-
-    def __init__(self, frames: Iterator[Frame]) -> None:
-        self._frames = frames
-        self.count = 0
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
-
-    def __iter__(self) -> Iterator[Frame]:
-        """Yield the frames."""
-        return self
-
-    def __next__(self) -> Frame:
-        """Return the next frame."""
-        frame = next(self._frames)
-        self.count += 1
-        if self.first_ns is None:
-            self.first_ns = frame.timestamp_ns
-        self.last_ns = frame.timestamp_ns
-        return frame
-
-
-def _no_frames(seen: _Seen, selection: FrameSelection, stats: SourceStats) -> str:
-    """Say why a run analysed no frame: the selection, or no frame could be decoded."""
-    if seen.count and seen.first_ns is not None and seen.last_ns is not None:
-        span = (seen.last_ns - seen.first_ns) / 1e9
-        return (
-            f"--start {selection.start_s:g} s is beyond the end of the input "
-            f"({seen.count} frames, the last at {span:.3f} s)"
-        )
-    reasons = [w for w in stats.warnings if w.startswith("skipped undecodable")]
-    if reasons:
-        reason = reasons[0].split("): ", 1)[-1]
-        return f"no frame could be decoded: {reason} ({stats.undecodable} skipped)"
-    if stats.undecodable:
-        return f"no frame could be decoded ({stats.undecodable} skipped)"
-    other = f": {stats.warnings[0]}" if stats.warnings else ": the input holds no frames"
-    return f"no frame could be decoded{other}"
-
-
-def peek(frames: Iterator[Frame]) -> tuple[Frame | None, Iterator[Frame]]:
-    """Return the first frame and an iterator over all of them.
-
-    An error reading the first frame is raised again by the iterator, inside the run,
-    so it is reported like any error during the run.
-    """
-    try:
-        first = next(frames)
-    except StopIteration:
-        return None, iter(())
-    except (VpcliError, OSError) as exc:
-        return None, _raise(exc)
-    return first, itertools.chain([first], frames)
-
-
-def _raise(exc: BaseException) -> Iterator[Frame]:
-    """Raise an error when iterated."""
-    raise exc
-    yield  # pragma: no cover - makes this a generator
-
-
-def resolve_intrinsics(
-    requested: Calibration | None, source: Any, first: Frame | None
-) -> IntrinsicsChoice:
-    """Return the run's intrinsics: the user's, else the MCAP log's own, else none."""
-    from vpcli.sources.calibration import IntrinsicsChoice, choose_intrinsics
-    from vpcli.sources.mcap_log import McapSource
-
-    size = None if first is None else (first.image.shape[1], first.image.shape[0])
-    logged, note = None, "no --camera or --calibration given"
-    if isinstance(source, McapSource) and source.info is not None and source.topic is not None:
-        from vpcli.sources.mcap_calibration import read_log_calibration
-
-        found = read_log_calibration(source.paths, source.info, source.topic)
-        logged, note = found.calibration, found.note
-        choice = choose_intrinsics(requested, logged, note, size)
-        return IntrinsicsChoice(choice.intrinsics, choice.record, found.warnings + choice.warnings)
-    return choose_intrinsics(requested, logged, note, size)
-
-
-def _selected_total(total: int, selection: FrameSelection) -> int:
-    """Estimate how many frames a selection keeps of ``total`` (for the progress bar)."""
-    n = max(0, (total + selection.every - 1) // selection.every)
-    if selection.max_frames is not None:
-        n = min(n, selection.max_frames)
-    return n
 
 
 def print_summary(summary: RunSummary, folder: RunFolder, *, rrd: bool) -> None:
@@ -791,3 +542,15 @@ def print_summary(summary: RunSummary, folder: RunFolder, *, rrd: bool) -> None:
     if rrd and folder.rrd.exists():
         lines.append(f"open with        rerun {folder.rrd}")
     typer.echo("\n".join(lines))
+
+
+def progress_display(quiet: bool) -> Progress:
+    """Return the run's progress bar on stderr (nothing when quiet or not a terminal)."""
+    from vpcli.commands.progress import progress_bar, progress_enabled
+
+    enabled = progress_enabled(quiet)
+
+    def display(label: str, total: int | None) -> Any:
+        return progress_bar(label, total, enabled=enabled)
+
+    return display

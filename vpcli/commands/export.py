@@ -59,7 +59,7 @@ def export(
 ) -> None:
     """Turn an analysis MCAP into CSV, identical to the CSV analyze wrote."""
     from vpcli.sinks.csv_table import HEADER, format_row
-    from vpcli.sinks.mcap_log import read_control_rows
+    from vpcli.readers import read_control_rows
 
     mcap = resolve_mcap(analysis)
     if output is not None:

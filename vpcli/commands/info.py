@@ -65,80 +65,6 @@ def mcap_info(paths: list[Path]) -> dict[str, Any]:
     }
 
 
-def video_info(path: Path) -> dict[str, Any]:
-    """Describe a video file with PyAV: container, codec, size, frames, rate, duration.
-
-    The top-level keys describe the first video stream; ``video_streams`` lists them all
-    (numbered as ``analyze --stream`` takes them), with the display rotation of each.
-    """
-    import av
-
-    from vpcli.sources.video import video_streams
-
-    try:
-        container = av.open(str(path), mode="r")
-    except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"{path} is not a video FFmpeg can read: {exc}") from None
-    with container:
-        streams = video_streams(container)
-        if not streams:
-            raise InputError(f"{path} has no video stream")
-        described = [_stream_info(container, i, s) for i, s in enumerate(streams)]
-        stream = streams[0]
-        frames = int(stream.frames or 0)
-        if frames == 0:
-            try:
-                container.seek(0)
-                frames = sum(1 for p in container.demux(stream) if p.size)
-            except (av.FFmpegError, OSError, ValueError):
-                frames = 0
-        first = described[0]
-        return {
-            "path": str(path),
-            "kind": "video",
-            "container": container.format.name,
-            "codec": first["codec"],
-            "width": first["width"],
-            "height": first["height"],
-            "frame_count": frames or None,
-            "fps": first["fps"],
-            "duration_s": first["duration_s"],
-            "rotation_deg": first["rotation_deg"],
-            "video_streams": described,
-        }
-
-
-def _stream_info(container: Any, number: int, stream: Any) -> dict[str, Any]:
-    """Describe one video stream: codec, size, rate, duration and display rotation."""
-    import av
-
-    rate = stream.average_rate or stream.guessed_rate
-    if stream.duration is not None and stream.time_base is not None:
-        duration: float | None = float(stream.duration * stream.time_base)
-    elif container.duration is not None:
-        duration = container.duration / 1e6
-    else:
-        duration = None
-    rotation: int | None = None
-    try:
-        container.seek(0)
-        for frame in container.decode(stream):
-            rotation = round(float(frame.rotation or 0))
-            break
-    except (av.FFmpegError, OSError, ValueError, AttributeError, TypeError):
-        rotation = None
-    ctx = stream.codec_context
-    return {
-        "stream": number,
-        "codec": ctx.name if ctx is not None else None,
-        "width": ctx.width if ctx is not None else None,
-        "height": ctx.height if ctx is not None else None,
-        "fps": None if not rate else round(float(rate), 3),
-        "duration_s": None if duration is None else round(duration, 3),
-        "rotation_deg": rotation,
-    }
-
-
 def images_info(path: Path) -> dict[str, Any]:
     """Describe an image folder or glob: how many images and the first one's size."""
     from vpcli.errors import DecodeError
@@ -259,7 +185,9 @@ def describe(path: Path) -> dict[str, Any]:
         return mcap_info([path])
     if kind == "rosbag2":
         return mcap_info(rosbag2_parts(path) or [])
-    return video_info(path)
+    from vpcli.sources.video import describe_video
+
+    return describe_video(path)
 
 
 @command_errors

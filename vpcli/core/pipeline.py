@@ -99,6 +99,16 @@ def field_plane(plane: ImageU8, cut_rows: int) -> ImageU8:
     return out
 
 
+def check_roi_fits(roi_px: tuple[int, int, int, int], width_px: int, height_px: int) -> None:
+    """Raise UsageError when a region of interest does not fit a frame of this size."""
+    x, y, w, h = roi_px
+    if x + w > width_px or y + h > height_px:
+        raise UsageError(
+            f"region of interest x={x} y={y} w={w} h={h} does not fit the "
+            f"{width_px}x{height_px} frame"
+        )
+
+
 class Pipeline:
     """Runs the visual-potential method on a stream of gray frames, one pair at a time."""
 
@@ -151,11 +161,7 @@ class Pipeline:
         fp = self.params.frames
         if fp.roi_px is not None:
             x, y, w, h = fp.roi_px
-            ih, iw = gray.shape
-            if x + w > iw or y + h > ih:
-                raise UsageError(
-                    f"region of interest x={x} y={y} w={w} h={h} does not fit the {iw}x{ih} frame"
-                )
+            check_roi_fits(fp.roi_px, gray.shape[1], gray.shape[0])
             gray = gray[y : y + h, x : x + w]
         scale = self.scale_for(gray.shape[1])
         if scale != 1.0:

@@ -19,7 +19,7 @@ from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8, Status
 from vpcli.errors import UsageError
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
-from vpcli.sim.render import Frame, Renderer
+from vpcli.sim.render import RenderedFrame, Renderer
 from vpcli.sim.robot import first_contact, move
 
 Fallback = Literal["keep", "rotate"]
@@ -104,7 +104,7 @@ class SimStep:
     """What one step produced: the record, the rendered frame and the pipeline's result."""
 
     record: StepRecord
-    frame: Frame | None
+    frame: RenderedFrame | None
     result: FrameResult | None
 
 

@@ -43,7 +43,7 @@ MOVER_ROWS = 512
 
 
 @dataclass(frozen=True)
-class Frame:
+class RenderedFrame:
     """One rendered camera frame and its ground truth."""
 
     image: ImageU8
@@ -301,7 +301,7 @@ class Renderer:
         plane = np.where(x_face, xb, yb)
         return hit.astype(np.float64), x_face, plane.astype(np.float64)
 
-    def render(self, pose: Pose, movers: tuple[MovingBox, ...] = ()) -> Frame:
+    def render(self, pose: Pose, movers: tuple[MovingBox, ...] = ()) -> RenderedFrame:
         """Render the gray image and the ground-truth masks seen from a robot pose.
 
         ``movers``: obstacles with their own pose in this frame (e.g. a vehicle ahead).
@@ -388,7 +388,7 @@ class Renderer:
             mask = np.where(floor, 255, 0).astype(np.uint8)
             sky_mask = np.where(sky_px, 255, 0).astype(np.uint8)
             mover_mask = np.where(mover_px, 255, 0).astype(np.uint8)
-        return Frame(
+        return RenderedFrame(
             image=np.ascontiguousarray(image, np.uint8),
             floor_mask=mask,
             sky_mask=sky_mask,

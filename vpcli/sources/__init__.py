@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 from vpcli.errors import InputError, UsageError
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
-from vpcli.sources.base import Frame, FrameSource, SourceStats, check_fps
+from vpcli.sources.base import Frame, FramePicker, FrameSource, Pick, SourceStats, check_fps
 from vpcli.sources.images import IMAGE_SUFFIXES, is_glob
 
 TimeBase = Literal["log", "header"]
@@ -68,30 +68,6 @@ def _check_seconds(option: str, value: float) -> None:
         raise UsageError(
             f"{option} must be a finite number of seconds up to {MAX_SECONDS:g}, got {value}"
         )
-
-
-def select(frames: Iterator[Frame], selection: FrameSelection) -> Iterator[Frame]:
-    """Yield the selected frames; times are measured from the input's first frame."""
-    first_ns: int | None = None
-    kept = 0
-    seen = 0
-    start_ns = round(selection.start_s * 1e9)
-    end_ns = None if selection.end_s is None else round(selection.end_s * 1e9)
-    for frame in frames:
-        if first_ns is None:
-            first_ns = frame.timestamp_ns
-        rel = frame.timestamp_ns - first_ns
-        if rel < start_ns:
-            continue
-        if end_ns is not None and rel > end_ns:
-            return
-        seen += 1
-        if (seen - 1) % selection.every:
-            continue
-        yield frame
-        kept += 1
-        if selection.max_frames is not None and kept >= selection.max_frames:
-            return
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -198,14 +174,15 @@ def open_source(paths: Sequence[Path], options: SourceOptions) -> FrameSource:
 
 __all__ = [
     "Frame",
+    "FramePicker",
     "FrameSelection",
     "FrameSource",
+    "Pick",
     "SourceOptions",
     "SourceStats",
     "check_fps",
     "is_glob",
     "open_source",
     "rosbag2_parts",
-    "select",
     "source_kind",
 ]

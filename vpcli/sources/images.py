@@ -16,7 +16,7 @@ import numpy as np
 from vpcli.errors import DecodeError, InputError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
-from vpcli.sources.base import Frame, SourceStats, check_fps
+from vpcli.sources.base import Frame, FramePicker, Pick, SourceStats, check_fps
 from vpcli.sources.image_messages import Scale16, declared_bits
 from vpcli.sources.timestamps import TimeTable, read_time_table
 
@@ -177,8 +177,17 @@ class ImageFolderSource:
         return len(self._files)
 
     def __iter__(self) -> Iterator[Frame]:
-        """Yield gray frames; unreadable files are skipped and counted with their reason."""
+        """Yield every frame; unreadable files are skipped and counted with their reason."""
+        return self.frames(FramePicker())
+
+    def frames(self, picker: FramePicker) -> Iterator[Frame]:
+        """Yield the frames the picker keeps; the files it drops are not read."""
         for index, (file, timestamp_ns) in enumerate(zip(self._files, self._times_ns, strict=True)):
+            pick = picker.decide(timestamp_ns)
+            if pick is Pick.STOP:
+                return
+            if pick is Pick.SKIP:
+                continue
             try:
                 image = self._read(file)
             except DecodeError as exc:
@@ -187,7 +196,8 @@ class ImageFolderSource:
                 self.stats.skipped(file.name, str(exc).removeprefix(f"{file}: "))
                 log.debug("skipping unreadable image %s: %s", file, exc)
                 continue
-            yield Frame(index=index, timestamp_ns=timestamp_ns, image=image)
+            if picker.decoded(timestamp_ns):
+                yield Frame(index=index, timestamp_ns=timestamp_ns, image=image)
         self._finish()
 
     def _finish(self) -> None:

@@ -25,7 +25,7 @@ from mcap.summary import Summary
 from vpcli.errors import DecodeError, InputError, UsageError
 from vpcli.mcap_budget import BoundedFile, ChunkBudget, chunk_budget
 from vpcli.sources import SourceOptions
-from vpcli.sources.base import Frame, SourceStats, check_timestamp
+from vpcli.sources.base import Frame, FramePicker, Pick, SourceStats, check_timestamp
 from vpcli.sources.image_messages import Scale16, compressed_to_gray, raw_to_gray
 
 log = logging.getLogger(__name__)
@@ -686,6 +686,14 @@ class McapSource:
 
     def __iter__(self) -> Iterator[Frame]:
         """Yield the chosen topic's frames in time order; skipped messages are counted."""
+        return self.frames(FramePicker())
+
+    def frames(self, picker: FramePicker) -> Iterator[Frame]:
+        """Yield the frames the picker keeps; the messages it drops are not decoded.
+
+        With ``time_base="header"`` a message is decoded for its stamp, but its image only
+        when the picker keeps it.
+        """
         if self.topic is None or not self._files:
             raise RuntimeError("McapSource used outside its context")
         topic = self.topic.topic
@@ -703,12 +711,14 @@ class McapSource:
             if not self._is_image_message(item):
                 other_type += 1
                 continue
-            try:
-                fields = self._fields(item, decoders, where)
-            except DecodeError as exc:
-                consecutive = self._undecodable(where, exc, consecutive)
-                continue
-            stamp = fields.stamp_ns if header_time else item.log_time
+            fields: ImageFields | None = None
+            if header_time:
+                try:
+                    fields = self._fields(item, decoders, where)
+                except DecodeError as exc:
+                    consecutive = self._undecodable(where, exc, consecutive)
+                    continue
+            stamp = fields.stamp_ns if fields is not None else item.log_time
             try:
                 check_timestamp(stamp, where, "header stamp" if header_time else "log time")
             except DecodeError as exc:
@@ -722,14 +732,23 @@ class McapSource:
                 else:
                     self.stats.out_of_order += 1
                 continue
+            pick = picker.decide(stamp)
+            if pick is Pick.STOP:
+                return
+            if pick is Pick.SKIP:
+                last_ns = stamp
+                continue
             try:
+                if fields is None:
+                    fields = self._fields(item, decoders, where)
                 image = self._image(fields, scale16, where)
             except DecodeError as exc:
                 consecutive = self._undecodable(where, exc, consecutive)
                 continue
             consecutive = 0
             last_ns = stamp
-            yield Frame(index=index, timestamp_ns=stamp, image=image)
+            if picker.decoded(stamp):
+                yield Frame(index=index, timestamp_ns=stamp, image=image)
         self._count_refused()
         if zero_stamps:
             self.stats.warnings.append(

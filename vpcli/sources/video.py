@@ -17,7 +17,7 @@ import numpy.typing as npt
 from vpcli.errors import DecodeError, InputError, UsageError
 from vpcli.headers import read_header
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
-from vpcli.sources.base import Frame, SourceStats, check_timestamp
+from vpcli.sources.base import Frame, FramePicker, Pick, SourceStats, check_timestamp
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,87 @@ def describe_stream(number: int, stream: Any) -> str:
     return f"{number}: {name}{size}{fps}"
 
 
+def open_container(path: Path) -> Any:
+    """Open a video file with PyAV, or raise InputError saying why it cannot be read."""
+    if not path.is_file():
+        raise InputError(f"input not found: {path}")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path} is empty")
+    try:
+        return av.open(str(path), mode="r")
+    except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise InputError(
+            f"{path} is not a video FFmpeg can read ({reason}); "
+            "if it was cut short, only files with the index at the front (faststart) "
+            "can be read up to the cut"
+        ) from None
+
+
+def describe_video(path: Path) -> dict[str, Any]:
+    """Describe a video file: container, codec, size, frames, rate, duration, rotation.
+
+    The top-level keys describe the first video stream; ``video_streams`` lists them all
+    (numbered as ``analyze --stream`` takes them), with the display rotation of each.
+    """
+    with open_container(path) as container:
+        streams = video_streams(container)
+        if not streams:
+            raise InputError(f"{path} has no video stream")
+        described = [_stream_info(container, i, s) for i, s in enumerate(streams)]
+        stream = streams[0]
+        frames = int(stream.frames or 0)
+        if frames == 0:
+            try:
+                container.seek(0)
+                frames = sum(1 for p in container.demux(stream) if p.size)
+            except (av.FFmpegError, OSError, ValueError):
+                frames = 0
+        first = described[0]
+        return {
+            "path": str(path),
+            "kind": "video",
+            "container": container.format.name,
+            "codec": first["codec"],
+            "width": first["width"],
+            "height": first["height"],
+            "frame_count": frames or None,
+            "fps": first["fps"],
+            "duration_s": first["duration_s"],
+            "rotation_deg": first["rotation_deg"],
+            "video_streams": described,
+        }
+
+
+def _stream_info(container: Any, number: int, stream: Any) -> dict[str, Any]:
+    """Describe one video stream: codec, size, rate, duration and display rotation."""
+    rate = stream.average_rate or stream.guessed_rate
+    if stream.duration is not None and stream.time_base is not None:
+        duration: float | None = float(stream.duration * stream.time_base)
+    elif container.duration is not None:
+        duration = container.duration / 1e6
+    else:
+        duration = None
+    rotation: int | None = None
+    try:
+        container.seek(0)
+        for frame in container.decode(stream):
+            rotation = round(float(frame.rotation or 0))
+            break
+    except (av.FFmpegError, OSError, ValueError, AttributeError, TypeError):
+        rotation = None
+    ctx = stream.codec_context
+    return {
+        "stream": number,
+        "codec": ctx.name if ctx is not None else None,
+        "width": ctx.width if ctx is not None else None,
+        "height": ctx.height if ctx is not None else None,
+        "fps": None if not rate else round(float(rate), 3),
+        "duration_s": None if duration is None else round(duration, 3),
+        "rotation_deg": rotation,
+    }
+
+
 def rotate(image: npt.NDArray[np.uint8], rotation_deg: float) -> npt.NDArray[np.uint8]:
     """Return the image turned counterclockwise by a multiple of 90 degrees."""
     quarter = round(rotation_deg / 90.0) % 4
@@ -107,19 +188,7 @@ class VideoSource:
 
     def __enter__(self) -> VideoSource:
         """Open the container and check it holds a video stream."""
-        if not self.path.is_file():
-            raise InputError(f"input not found: {self.path}")
-        if self.path.stat().st_size == 0:
-            raise InputError(f"{self.path} is empty")
-        try:
-            self._container = av.open(str(self.path), mode="r")
-        except (av.FFmpegError, OSError, UnicodeDecodeError, ValueError) as exc:
-            reason = getattr(exc, "strerror", None) or str(exc)
-            raise InputError(
-                f"{self.path} is not a video FFmpeg can read ({reason}); "
-                "if it was cut short, only files with the index at the front (faststart) "
-                "can be read up to the cut"
-            ) from None
+        self._container = open_container(self.path)
         streams = video_streams(self._container)
         if not streams:
             self._container.close()
@@ -177,7 +246,15 @@ class VideoSource:
         return None
 
     def __iter__(self) -> Iterator[Frame]:
-        """Yield gray frames; undecodable packets are skipped and counted."""
+        """Yield every frame, gray; undecodable packets are skipped and counted."""
+        return self.frames(FramePicker())
+
+    def frames(self, picker: FramePicker) -> Iterator[Frame]:
+        """Yield the frames the picker keeps; undecodable packets are skipped and counted.
+
+        Every packet is decoded (the codec needs them), but a frame the picker drops is not
+        converted to gray nor turned upright.
+        """
         if self._container is None:
             raise RuntimeError("VideoSource used outside its context")
         stream = self._stream
@@ -224,7 +301,11 @@ class VideoSource:
                         self._out_of_order(ts, last_ns)
                         continue
                     last_ns = ts
-                    yield Frame(index=i, timestamp_ns=ts, image=img)
+                    pick = picker.decide(ts)
+                    if pick is Pick.STOP:
+                        return
+                    if pick is Pick.DECODE and picker.decoded(ts):
+                        yield Frame(index=i, timestamp_ns=ts, image=img)
                 held = []
                 ts_ns = clock.time(pts_ns)
                 try:
@@ -238,11 +319,22 @@ class VideoSource:
                     index += 1
                     continue
                 last_ns = ts_ns
-                image = self._upright(gray(vframe), vframe, turned)
-                yield Frame(index=index, timestamp_ns=ts_ns, image=image)
+                pick = picker.decide(ts_ns)
+                if pick is Pick.STOP:
+                    return
+                if pick is Pick.SKIP:
+                    self._rotation(vframe, turned)  # for the warnings, as if converted
+                else:
+                    image = self._upright(gray(vframe), vframe, turned)
+                    if picker.decoded(ts_ns):
+                        yield Frame(index=index, timestamp_ns=ts_ns, image=image)
                 index += 1
         for i, img, ts in clock.place(held, None):  # a stream without any stamp
-            yield Frame(index=i, timestamp_ns=ts, image=img)
+            pick = picker.decide(ts)
+            if pick is Pick.STOP:
+                return
+            if pick is Pick.DECODE and picker.decoded(ts):
+                yield Frame(index=i, timestamp_ns=ts, image=img)
         self._finish(index, clock, turned)
 
     def _out_of_order(self, ts_ns: int, last_ns: int) -> None:
@@ -252,17 +344,24 @@ class VideoSource:
         else:
             self.stats.out_of_order += 1
 
+    @staticmethod
+    def _rotation(vframe: Any, turned: set[int]) -> float:
+        """Return a frame's display rotation in degrees (0 when none); note it in ``turned``."""
+        try:
+            rotation = float(vframe.rotation or 0)
+        except (AttributeError, TypeError, ValueError):
+            return 0.0
+        if rotation != 0:
+            turned.add(round(rotation))
+        return rotation
+
     def _upright(
         self, image: npt.NDArray[np.uint8], vframe: Any, turned: set[int]
     ) -> npt.NDArray[np.uint8]:
         """Turn a frame upright as its display matrix says (unless rotation is off)."""
-        try:
-            rotation = float(vframe.rotation or 0)
-        except (AttributeError, TypeError, ValueError):
-            return image
+        rotation = self._rotation(vframe, turned)
         if rotation == 0:
             return image
-        turned.add(round(rotation))
         if not self.rotation or abs(rotation / 90.0 - round(rotation / 90.0)) > 1e-3:
             return image
         return rotate(image, rotation)

@@ -1,0 +1,157 @@
+"""What --every and --start save now that the sources apply them: the code before and now.
+
+Each case is ``vpcli analyze INPUT --every N --start S --no-rrd`` in a fresh process, run
+with this tree's vpcli and with the vpcli of a baseline commit (its ``vpcli/`` extracted to
+a temporary folder), alternately in rounds, so that a change in machine load hits both
+alike. It reports the median wall and CPU time (user + system of the process) of each and
+checks that both write the same analysis.csv byte for byte.
+
+The inputs are the real clips of ../shared/realdata (the dashcam video, the CamVid image
+folder) and an MCAP log of JPEG images made from the dashcam (``analyze --images``).
+
+Run from the repository root::
+
+    python benchmarks/selection.py --baseline main --out docs   # benchmarks-selection.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import io
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REALDATA = ROOT.parent / "shared" / "realdata"
+DASHCAM = REALDATA / "dashcam" / "solidWhiteRight.mp4"
+CAMVID = REALDATA / "camvid_0016E5_dev" / "frames"
+SELECTIONS = (
+    ("--every 3 --start 0.5", ["--every", "3", "--start", "0.5"]),
+    ("--start 4", ["--start", "4"]),
+)
+
+
+def extract(ref: str, into: Path) -> Path:
+    """Extract ``vpcli/`` of a git commit into a folder; return the folder."""
+    data = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", ref, "vpcli"],
+        check=True,
+        capture_output=True,
+    ).stdout
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(into, filter="data")
+    return into
+
+
+def run(code_root: Path, args: list[str], out: Path) -> tuple[float, float]:
+    """Run ``vpcli analyze`` from ``code_root``; return its wall and CPU time, seconds."""
+    env = dict(os.environ, PYTHONPATH=str(code_root))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "vpcli", "analyze", *args, "--out", str(out), "--force"]
+        + ["--no-rrd", "-q"],
+        check=True,
+        env=env,
+        cwd=out.parent,
+    )
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def make_mcap(work: Path) -> Path:
+    """An MCAP log of the dashcam's frames as JPEG (foxglove.CompressedImage)."""
+    out = work / "dashcam-images"
+    subprocess.run(
+        [sys.executable, "-m", "vpcli", "analyze", str(DASHCAM), "--out", str(out)]
+        + ["--images", "--scale", "1", "--no-rrd", "-q", "--force"],
+        check=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
+    return out / "analysis.mcap"
+
+
+def main() -> None:
+    """Measure every case and write the report."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", default="main", help="git commit of the code before")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=None, help="folder for the report")
+    args = parser.parse_args()
+    if not DASHCAM.is_file() or not CAMVID.is_dir():
+        raise SystemExit(f"needs the real clips in {REALDATA}")
+    load = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        before_root = extract(args.baseline, work / "baseline")
+        inputs = [
+            ("dashcam video, 221 frames 960x540", [str(DASHCAM)]),
+            ("CamVid image folder, 51 PNG 480x360", [str(CAMVID), "--fps", "15"]),
+            ("MCAP of 221 JPEG 960x540", [str(make_mcap(work))]),
+        ]
+        rows = []
+        for label, given in inputs:
+            for sel_label, sel in SELECTIONS:
+                times: dict[str, list[tuple[float, float]]] = {"before": [], "now": []}
+                for _ in range(args.rounds):
+                    for name, code in (("before", before_root), ("now", ROOT)):
+                        times[name].append(run(code, [*given, *sel], work / name))
+                same = (work / "before" / "analysis.csv").read_bytes() == (
+                    work / "now" / "analysis.csv"
+                ).read_bytes()
+                med = {
+                    k: (
+                        statistics.median(t[0] for t in v),
+                        statistics.median(t[1] for t in v),
+                    )
+                    for k, v in times.items()
+                }
+                rows.append((label, sel_label, med["before"], med["now"], same))
+                print(label, sel_label, med, "same csv" if same else "CSV DIFFERS", flush=True)
+    lines = [
+        "# Frame selection inside the sources: time saved",
+        "",
+        f"Measured {datetime.date.today()} by `python benchmarks/selection.py --baseline "
+        f"{args.baseline} --rounds {args.rounds}` on {platform.machine()}, Python "
+        f"{platform.python_version()}, {os.cpu_count()} cores shared with other sessions "
+        f"(load average {load[0]:.1f} at the start). Each figure is the median of "
+        f"{args.rounds} runs of `vpcli analyze INPUT SELECTION --no-rrd` in a fresh process "
+        "(start-up included), the code before (the baseline commit, which selected from "
+        "every decoded frame) and now alternately in each round.",
+        "",
+        "| input | selection | before wall s | now wall s | before CPU s | now CPU s "
+        "| CPU now / before | same analysis.csv |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for label, sel_label, (bw, bc), (nw, nc), same in rows:
+        lines.append(
+            f"| {label} | `{sel_label}` | {bw:.2f} | {nw:.2f} | {bc:.2f} | {nc:.2f} "
+            f"| {nc / bc:.2f} | {'yes' if same else '**no**'} |"
+        )
+    lines += [
+        "",
+        "The pipeline's cost per analysed frame is the same before and now; what changed is "
+        "the cost of the frames the selection drops: image files are no longer read, MCAP "
+        "messages no longer decoded, video frames no longer converted to gray (the codec "
+        "still decodes every packet).",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.out is not None:
+        (args.out / "benchmarks-selection.md").write_text(text, encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
