@@ -58,8 +58,18 @@ def run(code_root: Path, args: list[str], out: Path) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     subprocess.run(
-        [sys.executable, "-m", "vpcli", "analyze", *args, "--out", str(out), "--force"]
-        + ["--no-rrd", "-q"],
+        [
+            sys.executable,
+            "-m",
+            "vpcli",
+            "analyze",
+            *args,
+            "-o",
+            str(out),
+            "--force",
+            "--no-rrd",
+            "-q",
+        ],
         check=True,
         env=env,
         cwd=out.parent,
@@ -74,8 +84,18 @@ def make_mcap(work: Path) -> Path:
     """An MCAP log of the dashcam's frames as JPEG (foxglove.CompressedImage)."""
     out = work / "dashcam-images"
     subprocess.run(
-        [sys.executable, "-m", "vpcli", "analyze", str(DASHCAM), "--out", str(out)]
-        + ["--images", "--scale", "1", "--no-rrd", "-q", "--force"],
+        [
+            sys.executable,
+            "-m",
+            "vpcli",
+            "analyze",
+            str(DASHCAM),
+            "-o",
+            str(out),
+            "--images",
+            "-q",
+            "--no-rrd",
+        ],
         check=True,
         env=dict(os.environ, PYTHONPATH=str(ROOT)),
     )
@@ -98,7 +118,7 @@ def main() -> None:
         inputs = [
             ("dashcam video, 221 frames 960x540", [str(DASHCAM)]),
             ("CamVid image folder, 51 PNG 480x360", [str(CAMVID), "--fps", "15"]),
-            ("MCAP of 221 JPEG 960x540", [str(make_mcap(work))]),
+            ("MCAP of 221 JPEG 480x270", [str(make_mcap(work))]),
         ]
         rows = []
         for label, given in inputs:

@@ -31,8 +31,10 @@ def _run_command(args: list[str]) -> None:
 def test_analyze_writes_the_files_of_the_command(tmp_path: Path) -> None:
     by_command = tmp_path / "command"
     _run_command(
-        [str(CLIP), "--out", str(by_command), "--every", "2", "--max-frames", "12"]
-        + ["--tolerance", "0.4", "--layers", "--no-rrd", "--quiet"]
+        [
+            *(str(CLIP), "--out", str(by_command), "--every", "2", "--max-frames", "12"),
+            *("--tolerance", "0.4", "--layers", "--no-rrd", "--quiet"),
+        ]
     )
     by_api = tmp_path / "api"
     summary = vpcli.analyze(
@@ -105,7 +107,7 @@ def test_frames_closes_the_source_when_exhausted_closed_or_left() -> None:
 def test_frames_raises_bad_arguments_at_once(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="input not found"):
         vpcli.frames(tmp_path / "missing.mp4")
-    with pytest.raises(UsageError, match="plane.tolerance_px"):
+    with pytest.raises(UsageError, match=r"plane\.tolerance_px"):
         vpcli.frames(CLIP, params={"plane.tolerance_px": -1.0})
     with pytest.raises(UsageError, match="does not fit the 320x240 frame"):
         vpcli.frames(CLIP, params={"frames.roi_px": (0, 0, 5000, 5000)})

@@ -13,9 +13,9 @@ from tests.mcap_fixtures import CalibrationSpec, raw_payload, scene, write_ros2
 from vpcli.cli import app
 from vpcli.core.control import STOP
 from vpcli.core.records import FrameResult, Status
+from vpcli.readers import read_control_rows
 from vpcli.sinks.control_series import COLUMNS
 from vpcli.sinks.csv_table import ControlCsvWriter, format_row
-from vpcli.readers import read_control_rows
 from vpcli.sinks.mcap_log import McapSink
 
 runner = CliRunner()

@@ -45,7 +45,23 @@ _PUBLIC = {
 }
 """Each public name and the module that defines it."""
 
-__all__ = ["__version__", *sorted(_PUBLIC)]
+__all__ = [
+    "COLUMNS",
+    "FrameResult",
+    "FrameResults",
+    "FrameSelection",
+    "OutputOptions",
+    "PipelineParams",
+    "RunSummary",
+    "SourceOptions",
+    "Status",
+    "VpcliError",
+    "__version__",
+    "analyze",
+    "control_row",
+    "frames",
+    "load_params",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -138,7 +138,7 @@ class FrameResults:
             choice = resolve_intrinsics(camera, source, first)
             pipeline = Pipeline(params, layers=layers, intrinsics=choice.intrinsics)
         except BaseException:
-            self.close()
+            self._close_source()
             raise
         self.intrinsics: dict[str, Any] = choice.record
         self.warnings: list[str] = list(choice.warnings)
@@ -159,7 +159,7 @@ class FrameResults:
                 if result is not None:
                     yield result
         finally:
-            self.close()
+            self._close_source()
 
     def __iter__(self) -> FrameResults:
         """Return self: the results can be iterated once."""
@@ -170,7 +170,14 @@ class FrameResults:
         return next(self._results)
 
     def close(self) -> None:
-        """Close the source (the iterator then stops)."""
+        """Close the source; the iterator then stops."""
+        results = getattr(self, "_results", None)
+        if results is not None:
+            results.close()  # type: ignore[attr-defined]
+        self._close_source()
+
+    def _close_source(self) -> None:
+        """Close the source once."""
         if self._open:
             self._open = False
             self._source.__exit__(None, None, None)

@@ -30,8 +30,6 @@ MAX_TIME_TOLERANCE_NS = 1_000_000
 """Timestamps match when they differ by at most this (and half the frame interval)."""
 
 
-
-
 @dataclass(frozen=True)
 class TruthIndex:
     """The truth masks of a folder, by timestamp or by frame index, and the rule used."""
@@ -167,7 +165,6 @@ def _roi(metadata: Mapping[str, str]) -> tuple[int, int, int, int] | None:
 def evaluate_analysis(mcap: Path, truth: Path) -> tuple[list[FloorScore], dict[str, Any]]:
     """Score every plane of an analysis MCAP that has a truth mask; return scores and report."""
 
-
     rows = read_control_rows(mcap)
     by_time = {int(r["timestamp_ns"]): r for r in rows}
     planes = read_plane_images(mcap)
@@ -264,5 +261,3 @@ def indexed_masks(truth: Path) -> list[Path]:
         return []
     found = _read_index_csv(index)
     return sorted({*found.by_timestamp.values(), *found.by_frame.values()})
-
-

@@ -6,7 +6,7 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from vpcli import __version__
@@ -138,7 +138,7 @@ def run_batch(
     info = {
         "vpcli_version": __version__,
         "command": options.command,
-        "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "engine": f"dask {options.scheduler}" if options.scheduler else f"{jobs} jobs",
         "elapsed_s": elapsed_s,
         "interrupted_by": stop.signal_name or "",

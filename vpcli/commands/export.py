@@ -58,8 +58,8 @@ def export(
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing CSV.")] = False,
 ) -> None:
     """Turn an analysis MCAP into CSV, identical to the CSV analyze wrote."""
-    from vpcli.sinks.csv_table import HEADER, format_row
     from vpcli.readers import read_control_rows
+    from vpcli.sinks.csv_table import HEADER, format_row
 
     mcap = resolve_mcap(analysis)
     if output is not None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,7 +19,7 @@ def _iso(ns: int | None) -> str | None:
         return None
     seconds, rest = divmod(ns, 1_000_000_000)
     try:
-        stamp = datetime.fromtimestamp(seconds, tz=timezone.utc)
+        stamp = datetime.fromtimestamp(seconds, tz=UTC)
     except (OverflowError, OSError, ValueError):
         return None
     return stamp.strftime("%Y-%m-%dT%H:%M:%S") + f".{rest:09d}Z"

@@ -7,7 +7,7 @@ at the map's bottom-left corner, metres; headings counter-clockwise from +x (REP
 from __future__ import annotations
 
 import math
-import sys
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,11 +21,6 @@ from vpcli.errors import InputError, UsageError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
 from vpcli.sim.appearance import Appearance
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float32]

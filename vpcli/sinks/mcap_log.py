@@ -16,24 +16,19 @@ Log and publish times are the frame timestamps on the input's time base.
 from __future__ import annotations
 
 import json
-import math
-from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-import cv2
 import numpy as np
 
 from vpcli import __version__
-from vpcli.core.records import FrameResult, ImageU8, Layers
+from vpcli.core.records import FrameResult, Layers
 from vpcli.errors import OutputError
 from vpcli.files import ClosedOnExit, part_path, publish
 from vpcli.sinks.control_series import (
     COLUMNS,
-    OPTIONAL_COLUMNS,
     control_row,
     json_properties,
-    validate_row,
 )
 from vpcli.sinks.display import (
     arrow_segments,
@@ -257,5 +252,3 @@ class McapSink(McapSinkBase):
             publish(self.path)
         except OSError as exc:
             raise OutputError.cannot_write(self.path, exc) from None
-
-

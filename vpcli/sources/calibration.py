@@ -154,10 +154,8 @@ def _parse(text: str, where: str, fmt: str) -> Any:
 
         loads, errors = yaml.safe_load, yaml.YAMLError
     elif fmt == "TOML":
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-            import tomli as tomllib
+        import tomllib
+
         loads, errors = tomllib.loads, tomllib.TOMLDecodeError
     else:
         loads, errors = json.loads, json.JSONDecodeError
