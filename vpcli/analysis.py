@@ -138,13 +138,13 @@ def analyze_into(
     with source, lock_folder(folder.root):
         picker = FramePicker(selection)
         first, frames = peek(source.frames(picker))
-        if first is not None:
-            check_roi(params, first)
         choice = resolve_intrinsics(camera, source, first)
         opts = outputs or OutputOptions()
         pipeline = Pipeline(
             params, layers=layers or rrd or opts.images, intrinsics=choice.intrinsics
         )
+        if first is not None:
+            check_roi(params, first)
         prepare_folder(folder, force=force)
         header = f"vpcli {__version__} effective parameters\ninput: {source.name}"
         # The MCAP records the parameters without the command line, so that the same

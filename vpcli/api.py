@@ -133,10 +133,10 @@ class FrameResults:
         self._open = True
         try:
             first, decoded = peek(source.frames(FramePicker(selection)))
-            if first is not None:
-                check_roi(params, first)
             choice = resolve_intrinsics(camera, source, first)
             pipeline = Pipeline(params, layers=layers, intrinsics=choice.intrinsics)
+            if first is not None:
+                check_roi(params, first)
         except BaseException:
             self._close_source()
             raise
