@@ -74,10 +74,16 @@ def test_analyze_with_other_parameters_writes_other_files(tmp_path: Path) -> Non
 
 
 def test_frames_yields_the_rows_of_the_csv(tmp_path: Path) -> None:
-    _run_command([str(CLIP), "--out", str(tmp_path), "--max-frames", "10", "--no-rrd", "-q"])
+    _run_command(
+        [str(CLIP), "--out", str(tmp_path), "--max-frames", "10", "--tm", "0.01", "--no-rrd", "-q"]
+    )
     with (tmp_path / "analysis.csv").open(newline="") as f:
         expected = list(csv.DictReader(f))
-    with vpcli.frames(CLIP, selection=vpcli.FrameSelection(max_frames=10)) as results:
+    with vpcli.frames(
+        CLIP,
+        params={"control.max_translation_m": 0.01},
+        selection=vpcli.FrameSelection(max_frames=10),
+    ) as results:
         rows = [vpcli.control_row(r) for r in results]
     assert len(rows) == len(expected) == 9
     got = [{k: format_value(k, v) for k, v in row.items()} for row in rows]

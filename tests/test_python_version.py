@@ -49,22 +49,22 @@ def test_mypy_ignores_missing_imports_only_for_named_libraries() -> None:
             assert module.removesuffix(".*").split(".")[0] in imported, f"{module} is not used"
 
 
-def test_the_code_imports_no_module_newer_than_the_oldest_python() -> None:
-    oldest = oldest_python(_config())
-    newer = [
+def newer_imports(oldest: tuple[int, int]) -> list[str]:
+    """The imports of standard-library modules newer than ``oldest``, file by file."""
+    return [
         f"{file.relative_to(PACKAGE)} imports {name} (Python {'.'.join(map(str, v))})"
         for file in sorted(PACKAGE.rglob("*.py"))
         for name in imports_of(file)
         if (v := NEWER_STDLIB.get(name)) is not None and v > oldest
     ]
+
+
+def test_the_code_imports_no_module_newer_than_the_oldest_python() -> None:
+    newer = newer_imports(oldest_python(_config()))
     assert not newer, "\n".join(newer)
 
 
-def test_the_check_of_newer_modules_can_fail() -> None:
-    """With requires-python >= 3.10, the tomllib imports are reported."""
-    found = [
-        file
-        for file in PACKAGE.rglob("*.py")
-        if "tomllib" in imports_of(file) and NEWER_STDLIB["tomllib"] > (3, 10)
-    ]
-    assert found, "vpcli reads TOML with tomllib, which Python 3.10 lacks"
+def test_the_check_reports_tomllib_under_python_3_10() -> None:
+    """The defect this guards against: `import tomllib` with requires-python >= 3.10."""
+    newer = newer_imports((3, 10))
+    assert "config.py imports tomllib (Python 3.11)" in newer
