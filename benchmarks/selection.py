@@ -18,17 +18,17 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import io
 import os
 import platform
 import resource
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
+
+from startup import extract  # benchmarks/startup.py: vpcli/ of a git commit
 
 ROOT = Path(__file__).resolve().parents[1]
 REALDATA = ROOT.parent / "shared" / "realdata"
@@ -38,18 +38,6 @@ SELECTIONS = (
     ("--every 3 --start 0.5", ["--every", "3", "--start", "0.5"]),
     ("--start 4", ["--start", "4"]),
 )
-
-
-def extract(ref: str, into: Path) -> Path:
-    """Extract ``vpcli/`` of a git commit into a folder; return the folder."""
-    data = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", "--format=tar", ref, "vpcli"],
-        check=True,
-        capture_output=True,
-    ).stdout
-    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
-        tar.extractall(into, filter="data")
-    return into
 
 
 def run(code_root: Path, args: list[str], out: Path) -> tuple[float, float]:

@@ -196,3 +196,17 @@ def test_real_rosbags(path: Path) -> None:
         assert topic["image"] is False
         code_text = topic["message_encoding"]
         assert code_text in ("cdr", "wrong_format")
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"), [(b"", "is empty"), (b"not a video\n", "not a video FFmpeg can read")]
+)
+def test_info_opens_a_video_as_analyze_does(tmp_path: Path, content: bytes, expected: str) -> None:
+    """Both open videos through vpcli.sources.video: the same one-line error."""
+    bad = tmp_path / "clip.mp4"
+    bad.write_bytes(content)
+    code, out = info(str(bad))
+    analyzed = CliRunner().invoke(app, ["analyze", str(bad), "-o", str(tmp_path / "run"), "-q"])
+    assert code == analyzed.exit_code == 1
+    assert expected in out
+    assert out.strip() == analyzed.output.strip()

@@ -6,12 +6,12 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeAlias
 
 from vpcli.analysis import OutputOptions, analyze_into, open_run
 from vpcli.config import PipelineParams, load_params
 from vpcli.errors import UsageError
+from vpcli.files import ClosedOnExit
 
 if TYPE_CHECKING:
     from vpcli.core.pipeline import Pipeline
@@ -105,7 +105,7 @@ def frames(
     )
 
 
-class FrameResults:
+class FrameResults(ClosedOnExit):
     """The per-frame results of one input, computed as they are iterated.
 
     Iterate it (or use it in ``with``); the source is closed when the results are
@@ -183,17 +183,8 @@ class FrameResults:
             self._source.__exit__(None, None, None)
 
     def __enter__(self) -> FrameResults:
-        """Return self."""
+        """Return self; leaving the block closes the source."""
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close the source."""
-        self.close()
 
 
 def _path(value: PathLike) -> Path:
