@@ -82,26 +82,32 @@ SELECTIONS = [
 ]
 
 
-def _frames(path: Path, picker: FramePicker) -> list[tuple[int, int, bytes]]:
+def _frames(
+    path: Path, picker: FramePicker, options: SourceOptions = OPTIONS
+) -> list[tuple[int, int, bytes]]:
     """Read (index, time, pixels) of the frames a picker keeps."""
-    with open_source([path], OPTIONS) as source:
+    with open_source([path], options) as source:
         return [(f.index, f.timestamp_ns, f.image.tobytes()) for f in source.frames(picker)]
 
 
-def _reference(path: Path, selection: FrameSelection) -> list[tuple[int, int, bytes]]:
+def _reference(
+    path: Path, selection: FrameSelection, options: SourceOptions = OPTIONS
+) -> list[tuple[int, int, bytes]]:
     """Read (index, time, pixels) of every frame, then select them as before."""
-    with open_source([path], OPTIONS) as source:
+    with open_source([path], options) as source:
         chosen = reference_select(iter(source), selection)
         return [(f.index, f.timestamp_ns, f.image.tobytes()) for f in chosen]
 
 
-@pytest.mark.parametrize("kind", ["video", "images", "ros2", "foxglove"])
+@pytest.mark.parametrize("kind", ["video", "images", "ros2", "ros2 header", "foxglove"])
 @pytest.mark.parametrize("selection", SELECTIONS, ids=str)
 def test_a_source_keeps_the_frames_the_old_selection_kept(
     inputs: dict[str, Path], kind: str, selection: FrameSelection
 ) -> None:
-    got = _frames(inputs[kind], FramePicker(selection))
-    expected = _reference(inputs[kind], selection)
+    name, _, time_base = kind.partition(" ")
+    options = SourceOptions(fps=10.0, time_base="header") if time_base else OPTIONS
+    got = _frames(inputs[name], FramePicker(selection), options)
+    expected = _reference(inputs[name], selection, options)
     assert [g[:2] for g in got] == [e[:2] for e in expected]
     assert got == expected
     if selection.start_s < 10:
