@@ -26,7 +26,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from startup import extract  # benchmarks/startup.py: vpcli/ of a git commit
 
@@ -36,7 +38,7 @@ DASHCAM = REALDATA / "dashcam" / "solidWhiteRight.mp4"
 CAMVID = REALDATA / "camvid_0016E5_dev" / "frames"
 SELECTIONS = (
     ("--every 3 --start 0.5", ["--every", "3", "--start", "0.5"]),
-    ("--start 4", ["--start", "4"]),
+    ("--start 2", ["--start", "2"]),
 )
 
 
@@ -66,6 +68,42 @@ def run(code_root: Path, args: list[str], out: Path) -> tuple[float, float]:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
+
+
+def reference_select(frames: Iterator[Any], selection: Any) -> Iterator[Any]:
+    """The selection as the code before applied it, to every decoded frame."""
+    first_ns: int | None = None
+    kept = seen = 0
+    start_ns = round(selection.start_s * 1e9)
+    for frame in frames:
+        if first_ns is None:
+            first_ns = frame.timestamp_ns
+        if frame.timestamp_ns - first_ns < start_ns:
+            continue
+        seen += 1
+        if (seen - 1) % selection.every:
+            continue
+        yield frame
+        kept += 1
+
+
+def read_time(given: list[str], sel: list[str], inside: bool) -> float:
+    """CPU seconds to read the selected frames of an input, the source alone (no pipeline)."""
+    sys.path.insert(0, str(ROOT))
+    from vpcli.sources import FramePicker, FrameSelection, SourceOptions, open_source
+
+    fps = float(given[given.index("--fps") + 1]) if "--fps" in given else 30.0
+    every = int(sel[sel.index("--every") + 1]) if "--every" in sel else 1
+    start = float(sel[sel.index("--start") + 1]) if "--start" in sel else 0.0
+    selection = FrameSelection(start_s=start, every=every)
+    started = time.process_time()
+    with open_source([Path(given[0])], SourceOptions(fps=fps)) as source:
+        if inside:
+            n = sum(1 for _ in source.frames(FramePicker(selection)))
+        else:
+            n = sum(1 for _ in reference_select(iter(source), selection))
+    assert n > 0
+    return time.process_time() - started
 
 
 def make_mcap(work: Path) -> Path:
@@ -125,7 +163,12 @@ def main() -> None:
                     )
                     for k, v in times.items()
                 }
-                rows.append((label, sel_label, med["before"], med["now"], same))
+                reads = {True: [], False: []}
+                for _ in range(args.rounds):
+                    for inside in (False, True):
+                        reads[inside].append(read_time(given, sel, inside))
+                read = (statistics.median(reads[False]), statistics.median(reads[True]))
+                rows.append((label, sel_label, med["before"], med["now"], same, read))
                 print(label, sel_label, med, "same csv" if same else "CSV DIFFERS", flush=True)
     lines = [
         "# Frame selection inside the sources: time saved",
@@ -133,21 +176,26 @@ def main() -> None:
         f"Measured {datetime.date.today()} by `python benchmarks/selection.py --baseline "
         f"{args.baseline} --rounds {args.rounds}` on {platform.machine()}, Python "
         f"{platform.python_version()}, {os.cpu_count()} cores shared with other sessions "
-        f"(load average {load[0]:.1f} at the start). Each figure is the median of "
+        f"(load average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end). "
+        "Each figure is the median of "
         f"{args.rounds} runs of `vpcli analyze INPUT SELECTION --no-rrd` in a fresh process "
         "(start-up included), the code before (the baseline commit, which selected from "
         "every decoded frame) and now alternately in each round.",
         "",
         "| input | selection | before wall s | now wall s | before CPU s | now CPU s "
-        "| CPU now / before | same analysis.csv |",
-        "|---|---|---|---|---|---|---|---|",
+        "| CPU now / before | same analysis.csv | source alone, CPU s before → now |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for label, sel_label, (bw, bc), (nw, nc), same in rows:
+    for label, sel_label, (bw, bc), (nw, nc), same, (rb, rn) in rows:
         lines.append(
             f"| {label} | `{sel_label}` | {bw:.2f} | {nw:.2f} | {bc:.2f} | {nc:.2f} "
-            f"| {nc / bc:.2f} | {'yes' if same else '**no**'} |"
+            f"| {nc / bc:.2f} | {'yes' if same else '**no**'} | {rb:.2f} → {rn:.2f} |"
         )
     lines += [
+        "",
+        "The last column reads the selected frames through the source alone, in this "
+        "process, with no pipeline: every decoded frame then selected (as before) against "
+        "the selection inside the source (now), the median of as many rounds.",
         "",
         "The pipeline's cost per analysed frame is the same before and now; what changed is "
         "the cost of the frames the selection drops: image files are no longer read, MCAP "
