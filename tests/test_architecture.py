@@ -70,3 +70,14 @@ def test_layer_imports_only_what_it_may(layer: str) -> None:
             if top in FORBIDDEN_THIRD_PARTY.get(layer, ()):
                 bad.append(f"{file.relative_to(PACKAGE)} imports {name}")
     assert not bad, "\n".join(bad)
+
+
+LIBRARY_MODULES = ("analysis.py", "api.py", "evaluation.py", "readers.py", "run.py")
+"""The library around the core that the commands and ``import vpcli`` share."""
+
+
+@pytest.mark.parametrize("name", LIBRARY_MODULES)
+def test_the_library_does_not_use_the_terminal(name: str) -> None:
+    """No typer or rich: the Python API must not parse options or draw to the terminal."""
+    used = {n.split(".")[0] for n in imports_of(PACKAGE / name)}
+    assert not used & {"typer", "rich"}, f"{name} imports {sorted(used & {'typer', 'rich'})}"
