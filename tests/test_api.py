@@ -182,3 +182,22 @@ def test_a_roi_that_does_not_fit_stops_the_command_before_any_output(tmp_path: P
         "vpcli: error: region of interest x=0 y=0 w=400 h=100 does not fit the 320x240 frame"
     ]
     assert not out.exists()
+
+
+def test_a_later_frame_the_roi_does_not_fit_stops_the_run_there(tmp_path: Path) -> None:
+    import cv2
+
+    from tests.conftest import drive_frames
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, img in enumerate([*drive_frames(6), *drive_frames(3, width=64, height=48)]):
+        cv2.imwrite(str(frames / f"{i:02d}.png"), img)
+    out = tmp_path / "run"
+    result = CliRunner().invoke(
+        app, ["analyze", str(frames), "--roi", "0,0,200,200", "-o", str(out), "--no-rrd", "-q"]
+    )
+    assert result.exit_code == 2
+    assert "does not fit the 64x48 frame" in result.output
+    assert (out / "analysis.csv").read_text().count("\n") == 1 + 5  # the pairs before it
+    assert "after 7 frames" in (out / "summary.json").read_text()
