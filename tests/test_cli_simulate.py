@@ -159,8 +159,8 @@ def test_same_seed_same_trajectory(room: Path, tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "code", "message"),
     [
-        (["--motion-error", "2"], 2, "motion error"),
-        (["--trials", "0"], 2, "--trials"),
+        (["--motion-error", "2"], 2, "sim.motion_error"),
+        (["--trials", "0"], 2, "trials.count"),
         (["--resolution", "big"], 2, "--resolution"),
         (["--camera-pitch-deg", "120"], 2, "pitch_deg"),
         (["--start-x", "0.05"], 2, "obstacle"),

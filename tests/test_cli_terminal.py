@@ -109,12 +109,12 @@ def test_missing_analysis_of_evaluate() -> None:
 
 def test_value_out_of_range(tmp_path: Path) -> None:
     line = usage_error("analyze", str(tmp_path), "--every", "0")
-    assert line == "vpcli: error: --every must be >= 1, got 0"
+    assert line == "vpcli: error: --every = 0 is out of range: must be >= 1"
 
 
 def test_malformed_value(tmp_path: Path) -> None:
     line = usage_error("analyze", str(tmp_path), "--roi", "1,2,3")
-    assert "--roi must be x,y,width,height" in line
+    assert "--roi must be X,Y,W,H: 4 integers separated by commas" in line
 
 
 def test_timestamps_for_a_video(drive_video: Path, tmp_path: Path) -> None:

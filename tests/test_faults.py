@@ -258,7 +258,7 @@ def test_out_of_range_options(
     [
         ("[flow\nmethod=", "invalid TOML"),
         ("[flow]\nmethod = 'horn'\n", "flow.method"),
-        ("[plane]\ntolerance_px = 'wide'\n", "must be a number"),
+        ("[plane]\ntolerance_px = 'wide'\n", "must be a finite number"),
         ("[nonsense]\na = 1\n", "unknown section"),
         ("flow = 3\n", "must be a table"),
     ],

@@ -694,7 +694,7 @@ def test_one_topic_with_two_types_in_a_split_log(tmp_path: Path) -> None:
 def test_robot_radius_larger_than_the_map(tmp_path: Path) -> None:
     one_line_error(
         2,
-        "--robot-radius 100.0 m does not fit in the map",
+        "sim.robot_radius_m = 100.0 m (--robot-radius) does not fit in the map",
         "simulate",
         str(MAPS / "room.png"),
         "--robot-radius",

@@ -309,7 +309,7 @@ def test_appearance_values_are_validated() -> None:
         LaneMark(y_m=1.0, width_m=0.0).validate()
     with pytest.raises(UsageError, match="must be above z 0"):
         Appearance(lights=(Light(0.0, 0.0, -1.0),)).validate()
-    with pytest.raises(UsageError, match="moving box width_m"):
+    with pytest.raises(UsageError, match=r"moving_box\.width_m = 0\.0 is out of range"):
         MovingBox(0.0, 0.0, 0.0, width_m=0.0).validate()
 
 

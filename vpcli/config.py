@@ -1,8 +1,10 @@
-"""Parameter records of the pipeline, their defaults and validation; loading from TOML.
+"""Parameter records of the pipeline: the parameter table, its defaults; loading from TOML.
 
 The TOML file mirrors the records: one table per record (``[flow]``, ``[plane]``,
-``[ground]``, ``[confidence]``, ``[field]``, ``[control]``, ``[frames]``), keys named as the
-fields. Every value has a default; ``docs/parameters.md`` explains each.
+``[ground]``, ``[confidence]``, ``[field]``, ``[control]``, ``[frames]``, ``[limits]``),
+keys named as the fields. Each field is declared with :func:`vpcli.schema.param`: its
+default, range, unit, command-line flag and help; ``docs/parameters.md`` is generated from
+them (``python -m vpcli.params_doc``).
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Literal, TypeVar, get_args
+from typing import Any, ClassVar, Literal, get_args
 
 from vpcli.errors import UsageError
 from vpcli.limits import LimitsParams
+from vpcli.schema import check, param, set_values, show
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -38,187 +41,467 @@ ROBUST_METHODS: tuple[str, ...] = get_args(RobustMethod)
 PLANE_SELECTIONS: tuple[str, ...] = get_args(PlaneSelection)
 
 
+def _region_rule(region: tuple[float, ...]) -> str | None:
+    """Why a ground region is invalid, or None."""
+    x0, x1, y0, y1 = region
+    if 0.0 <= x0 < x1 <= 1.0 and 0.0 <= y0 < y1 <= 1.0:
+        return None
+    return "need 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1 (fractions of the image width and height)"
+
+
+def _roi_rule(roi: tuple[int, ...]) -> str | None:
+    """Why a region of interest is invalid, or None."""
+    x, y, w, h = roi
+    if x < 0 or y < 0 or w < 8 or h < 8:
+        return "x and y must be >= 0, width and height >= 8 pixels"
+    return None
+
+
+class _Section:
+    """A section of the parameter file: validated by the table."""
+
+    SECTION: ClassVar[str] = ""
+
+    def validate(self) -> None:
+        """Raise UsageError on a value of the wrong type or out of range."""
+        check(self, self.SECTION)
+
+
 @dataclass(frozen=True)
-class FlowParams:
+class FlowParams(_Section):
     """Optical flow back end and its settings."""
 
-    method: FlowMethod = "dis"
-    dis_preset: DisPreset = "medium"
-    farneback_pyr_scale: float = 0.5
-    farneback_levels: int = 3
-    farneback_winsize_px: int = 15
-    farneback_iterations: int = 3
-    farneback_poly_n: int = 5
-    farneback_poly_sigma: float = 1.2
-    lk_grid_step_px: int = 8
-    lk_window_px: int = 21
-    lk_levels: int = 3
-    direction: FlowDirection = "backward"
+    SECTION = "flow"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _choice("flow.method", self.method, FLOW_METHODS)
-        _choice("flow.direction", self.direction, FLOW_DIRECTIONS)
-        _choice("flow.dis_preset", self.dis_preset, DIS_PRESETS)
-        _in_range("flow.farneback_pyr_scale", self.farneback_pyr_scale, 0.05, 0.95)
-        _in_range("flow.farneback_levels", self.farneback_levels, 1, 10)
-        _in_range("flow.farneback_winsize_px", self.farneback_winsize_px, 3, 101)
-        _in_range("flow.farneback_iterations", self.farneback_iterations, 1, 50)
-        _choice("flow.farneback_poly_n", self.farneback_poly_n, (5, 7))
-        _in_range("flow.farneback_poly_sigma", self.farneback_poly_sigma, 0.5, 3.0)
-        _in_range("flow.lk_grid_step_px", self.lk_grid_step_px, 2, 256)
-        _in_range("flow.lk_window_px", self.lk_window_px, 5, 101)
-        _in_range("flow.lk_levels", self.lk_levels, 0, 8)
+    method: FlowMethod = param(
+        "dis",
+        "Optical flow back end.",
+        doc="`dis` (OpenCV Dense Inverse Search), `farneback`, or `lk` (pyramidal "
+        "Lucas-Kanade on a grid, the paper's choice, upsampled bilinearly to a dense field; "
+        "failed points are NaN and count as obstacle).",
+        flag="--flow",
+    )
+    dis_preset: DisPreset = param("medium", "DIS preset.", flag="--dis-preset")
+    farneback_pyr_scale: float = param(0.5, "Farneback pyramid scale.", low=0.05, high=0.95)
+    farneback_levels: int = param(3, "Farneback pyramid levels.", low=1, high=10)
+    farneback_winsize_px: int = param(15, "Farneback averaging window.", unit="px", low=3, high=101)
+    farneback_iterations: int = param(3, "Farneback iterations per level.", low=1, high=50)
+    farneback_poly_n: int = param(5, "Farneback polynomial expansion size.", choices=(5, 7))
+    farneback_poly_sigma: float = param(
+        1.2, "Farneback polynomial expansion sigma.", low=0.5, high=3.0
+    )
+    lk_grid_step_px: int = param(
+        8, "Lucas-Kanade: grid spacing of the tracked points.", unit="px", low=2, high=256
+    )
+    lk_window_px: int = param(21, "Lucas-Kanade window size.", unit="px", low=5, high=101)
+    lk_levels: int = param(3, "Lucas-Kanade pyramid levels (0: no pyramid).", low=0, high=8)
+    direction: FlowDirection = param(
+        "backward",
+        "Which way the flow is computed.",
+        doc="`backward`: flow from frame t to t−1, the plane tested at the pixels of frame t, "
+        "whose result it is, so every floor pixel of t is matched under forward motion; "
+        "`forward`: from t−1 to t, the plane tested at the pixels of t−1 (the paper's reading, "
+        "`docs/paper.toml`). With the flow confidence on, the other direction is computed too "
+        "(forward–backward check), so the flow costs two estimates a pair; see "
+        "[method.md](method.md#finding-the-ground).",
+    )
 
 
 @dataclass(frozen=True)
-class PlaneParams:
+class PlaneParams(_Section):
     """Planar-motion fit (RANSAC) and the dominant-plane tolerance test."""
 
-    model: MotionModel = "homography"
-    robust_method: RobustMethod = "ransac"
-    tolerance_px: float = 0.3
-    tolerance_rel: float = 0.15
-    min_fraction: float = 0.05
-    tolerance_ref_width_px: int = 160
-    ransac_iterations: int = 500
-    ransac_confidence: float = 0.995
-    ransac_threshold_ratio: float = 0.5
-    seed: int = 0
-    fit_step_px: int = 8
-    clean_px: int = 2
-    fill_unseen: bool = True
+    SECTION = "plane"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _choice("plane.model", self.model, MOTION_MODELS)
-        _choice("plane.robust_method", self.robust_method, ROBUST_METHODS)
-        _in_range("plane.tolerance_px", self.tolerance_px, 1e-3, 1e3, low_open=True)
-        _in_range("plane.tolerance_rel", self.tolerance_rel, 0.0, 10.0)
-        _in_range("plane.min_fraction", self.min_fraction, 0.0, 1.0)
-        _in_range("plane.tolerance_ref_width_px", self.tolerance_ref_width_px, 0, 100_000)
-        _in_range("plane.ransac_iterations", self.ransac_iterations, 1, 1_000_000)
-        _in_range("plane.ransac_confidence", self.ransac_confidence, 0.5, 1.0)
-        _in_range("plane.ransac_threshold_ratio", self.ransac_threshold_ratio, 0.05, 2.0)
-        _in_range("plane.seed", self.seed, 0, 2**31 - 1)
-        _in_range("plane.fit_step_px", self.fit_step_px, 1, 256)
-        _in_range("plane.clean_px", self.clean_px, 0, 50)
+    model: MotionModel = param(
+        "homography",
+        "Planar motion model.",
+        doc="`homography` (exact for a plane, 8 unknowns) or `affine` (the paper's 3-point model).",
+        flag="--model",
+    )
+    robust_method: RobustMethod = param(
+        "ransac",
+        "Robust estimator of the planar motion.",
+        doc="`ransac`, `lmeds` (OpenCV's classic estimators) or `magsac` (OpenCV USAC MAGSAC++).",
+    )
+    tolerance_px: float = param(
+        0.3,
+        "Plane tolerance, pixels of the processed image.",
+        doc="ε of eq. (3): a pixel is on the plane when |u − û| < `tolerance_px` + "
+        "`tolerance_rel` · |û|.",
+        unit="px",
+        low=1e-3,
+        low_open=True,
+        high=1e3,
+        flag="--tolerance",
+    )
+    tolerance_rel: float = param(
+        0.15,
+        "Extra tolerance relative to the planar flow magnitude.",
+        doc="0 = the paper's fixed ε. 0.3 + 0.15 · |û| was chosen with "
+        "`benchmarks/quality.py` ([benchmarks.md](benchmarks.md)): with the rest at defaults "
+        "it raised the mean IoU from 0.903 (0.5 + 0.1 · |û|) to 0.921, the worst scene from "
+        "0.805 to 0.841 and the turn direction from 91.0 % to 93.6 %.",
+        low=0.0,
+        high=10.0,
+        flag="--tolerance-rel",
+    )
+    min_fraction: float = param(
+        0.05,
+        "Least fraction of the image the plane must cover.",
+        doc="Otherwise the frame's status is `no_plane` and T = R = 0. The paper's rule is 0.5 "
+        "(`docs/paper.toml`): on real footage the road often covers less than half of the "
+        "view, and a drive towards a wall must keep the floor until little of it is left.",
+        low=0.0,
+        high=1.0,
+        flag="--min-plane",
+    )
+    tolerance_ref_width_px: int = param(
+        160,
+        "Processed width at which the absolute tolerances are given.",
+        doc="The absolute tolerances (`tolerance_px`, `confidence.fb_tolerance_px`, "
+        "`ground.min_parallax_px`) scale with the processed width, so that the same scene "
+        "gives the same plane at any `--scale`; 0 = use them as they are (the paper, "
+        "`docs/paper.toml`).",
+        unit="px",
+        low=0,
+        high=100_000,
+    )
+    ransac_iterations: int = param(
+        500,
+        "RANSAC iterations.",
+        doc="The most iterations of the robust fit.",
+        low=1,
+        high=1_000_000,
+        flag="--ransac-iterations",
+    )
+    ransac_confidence: float = param(
+        0.995,
+        "Stop once a model is found with this confidence.",
+        low=0.5,
+        high=1.0,
+    )
+    ransac_threshold_ratio: float = param(
+        0.5,
+        "RANSAC inlier threshold as a fraction of the mask tolerance.",
+        doc="At the median flow magnitude; a tighter fit threshold keeps a compromise plane "
+        "from absorbing obstacles whose flow differs little.",
+        low=0.05,
+        high=2.0,
+    )
+    seed: int = param(
+        0,
+        "Seed of the robust fit: the order in which it draws the flow samples.",
+        doc="0 fits the samples in grid order (the results of earlier versions); another "
+        "seed shuffles them with a seeded generator before each fit, so OpenCV's RANSAC and "
+        "LMedS (whose own random generator is fixed) draw other samples; MAGSAC's sampler is "
+        "seeded with it too. Runs with the same seed are identical.",
+        low=0,
+        high=2**31 - 1,
+        flag="--seed",
+    )
+    fit_step_px: int = param(
+        8,
+        "The fit samples the flow on a grid with this step.",
+        doc="About 1200 points at 320x240.",
+        unit="px",
+        low=1,
+        high=256,
+    )
+    clean_px: int = param(
+        2,
+        "Radius of a morphological open + close of the plane mask (0 = off, the paper).",
+        unit="px",
+        low=0,
+        high=50,
+    )
+    fill_unseen: bool = param(
+        True,
+        "Mark as plane the pixels whose planar motion leaves the image at the top or bottom.",
+        doc="Their flow cannot be measured; the paper's test calls them obstacle, a false band "
+        "along the bottom edge under forward motion; `docs/paper.toml` sets it to false. In "
+        "the quality benchmark: mean IoU 0.921 → 0.937, worst scene 0.841 → 0.888, turn "
+        "direction 93.6 % → 96.8 % against false. On by default since the simulator's "
+        "repulsive weight went from 12 to 3 (the old weight leaned on the false band as a "
+        "forward push; see [simulate.md](simulate.md)).",
+    )
 
 
 @dataclass(frozen=True)
-class GroundParams:
+class GroundParams(_Section):
     """How the ground is chosen among the planar-motion candidates (docs/method.md)."""
 
-    select: PlaneSelection = "ground"
-    use_region: bool = True
-    region: tuple[float, float, float, float] = (0.2, 0.8, 0.65, 1.0)
-    min_region_support: float = 0.3
-    candidates: int = 3
-    continuity: bool = True
-    continuity_bonus: float = 0.15
-    continuity_tolerance_rel: float = 0.25
-    continuity_max_misses: int = 5
-    horizon: bool = True
-    horizon_margin_px: float = 0.0
-    min_parallax_px: float = 1.0
-    min_parallax_rel: float = 0.0
-    normal: bool = True
-    max_tilt_deg: float = 40.0
+    SECTION = "ground"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _choice("ground.select", self.select, PLANE_SELECTIONS)
-        if len(self.region) != 4:
-            raise UsageError("ground.region must be four fractions: x0, x1, y0, y1")
-        x0, x1, y0, y1 = self.region
-        if not (0.0 <= x0 < x1 <= 1.0 and 0.0 <= y0 < y1 <= 1.0):
-            raise UsageError(
-                f"ground.region = {list(self.region)} is invalid: need 0 <= x0 < x1 <= 1 "
-                "and 0 <= y0 < y1 <= 1 (fractions of the image width and height)"
-            )
-        _in_range("ground.min_region_support", self.min_region_support, 0.0, 1.0)
-        _in_range("ground.candidates", self.candidates, 0, 10)
-        _in_range("ground.continuity_bonus", self.continuity_bonus, 0.0, 1.0)
-        _in_range("ground.continuity_tolerance_rel", self.continuity_tolerance_rel, 0.0, 10.0)
-        _in_range("ground.continuity_max_misses", self.continuity_max_misses, 0, 10_000)
-        _in_range("ground.horizon_margin_px", self.horizon_margin_px, -1e3, 1e3)
-        _in_range("ground.max_tilt_deg", self.max_tilt_deg, 0.0, 90.0)
-        _in_range("ground.min_parallax_px", self.min_parallax_px, 0.0, 1e3)
-        _in_range("ground.min_parallax_rel", self.min_parallax_rel, 0.0, 10.0)
+    select: PlaneSelection = param(
+        "ground",
+        "How the dominant plane is chosen.",
+        doc="`ground`: choose the ground among the candidates; `largest`: the paper's largest "
+        "plane, one robust fit on every sample (`docs/paper.toml`).",
+    )
+    use_region: bool = param(
+        True,
+        "Fit a candidate on the samples of the ground region.",
+        doc="And score every candidate by the share of the region's trusted samples it explains.",
+    )
+    region: tuple[float, float, float, float] = param(
+        (0.2, 0.8, 0.65, 1.0),
+        "The ground region: x0, x1, y0, y1 as fractions of the processed image.",
+        doc="Of its width and height (the bottom centre: where the robot's floor must be). Set "
+        "it where a hood or bumper covers the bottom of the view.",
+        rule=_region_rule,
+        allowed="0 ≤ x0 < x1 ≤ 1, 0 ≤ y0 < y1 ≤ 1",
+    )
+    min_region_support: float = param(
+        0.3,
+        "Least share of the region's trusted samples the ground explains.",
+        doc="A candidate that explains less is not the ground (unless it continues the "
+        "previous frame's ground).",
+        low=0.0,
+        high=1.0,
+    )
+    candidates: int = param(
+        3,
+        "Robust fits one after another on the samples the previous fits left.",
+        doc="0 = the region and the prior only.",
+        low=0,
+        high=10,
+    )
+    continuity: bool = param(
+        True,
+        "The previous frame's ground predicts the current one.",
+        doc="The prediction, refitted, is a candidate, and a candidate that agrees with it "
+        "gets `continuity_bonus`.",
+    )
+    continuity_bonus: float = param(
+        0.15,
+        "Added to the region support of a candidate that agrees with the prediction.",
+        low=0.0,
+        high=1.0,
+    )
+    continuity_tolerance_rel: float = param(
+        0.25,
+        "How far a candidate may differ from the prediction and agree with it.",
+        doc="A candidate agrees when its planar flow on the region differs from the "
+        "prediction's by less than this share of the prediction's flow (+ 1 px), as a median.",
+        low=0.0,
+        high=10.0,
+    )
+    continuity_max_misses: int = param(
+        5,
+        "Frames in a row without a ground after which the prediction is dropped.",
+        doc="The ground is then found again from the region alone.",
+        low=0,
+        high=10_000,
+    )
+    horizon: bool = param(
+        True,
+        "Pixels above the ground's horizon are not ground.",
+        doc="The horizon is the median over 5 frames of the top of the ground's telling "
+        "inliers (half a grid step above the highest); a candidate whose homography puts its "
+        "own horizon (the vertex of its vertical flow) below the whole ground region is not "
+        "the ground.",
+    )
+    horizon_margin_px: float = param(
+        0.0,
+        "The horizon cut is this much lower (positive) or higher (negative).",
+        unit="px",
+        low=-1e3,
+        high=1e3,
+    )
+    min_parallax_px: float = param(
+        1.0,
+        "Least planar flow of a telling inlier (at the reference width).",
+        doc="Near the focus of expansion every flow is small and any surface passes the "
+        "tolerance test.",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
+    min_parallax_rel: float = param(
+        0.0,
+        "Also at least this share of the median planar flow in the ground region (0 = off).",
+        low=0.0,
+        high=10.0,
+    )
+    normal: bool = param(
+        True,
+        "The ground's normal lies within `max_tilt_deg` of the camera's down axis.",
+        doc="From the decomposition of its homography: with intrinsics (`--camera`, "
+        "`--calibration`, a log's CameraInfo) its whole tilt, without them its lateral part "
+        "only (nominal intrinsics: a facade beside the road is rejected, a wall ahead is not).",
+    )
+    max_tilt_deg: float = param(
+        40.0,
+        "The largest tilt of the ground's normal from the camera's down axis.",
+        unit="deg",
+        low=0.0,
+        high=90.0,
+    )
 
 
 @dataclass(frozen=True)
-class ConfidenceParams:
+class ConfidenceParams(_Section):
     """Where the flow is trusted, and how untrusted pixels get their label (docs/method.md)."""
 
-    fb_check: bool = True
-    fb_tolerance_px: float = 1.0
-    fb_tolerance_rel: float = 0.1
-    texture_min: float = 0.25
-    photometric: bool = True
-    photometric_tolerance: float = 6.0
+    SECTION = "confidence"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _in_range("confidence.fb_tolerance_px", self.fb_tolerance_px, 0.0, 1e3)
-        _in_range("confidence.fb_tolerance_rel", self.fb_tolerance_rel, 0.0, 10.0)
-        _in_range("confidence.texture_min", self.texture_min, 0.0, 1e6)
-        _in_range("confidence.photometric_tolerance", self.photometric_tolerance, 0.0, 255.0)
+    fb_check: bool = param(
+        True,
+        "Forward–backward consistency of the flow.",
+        doc="The flow from t to t−1 and back must return within `fb_tolerance_px` + "
+        "`fb_tolerance_rel` · |u| (costs a second flow estimate a pair).",
+    )
+    fb_tolerance_px: float = param(
+        1.0,
+        "Absolute part of the round-trip tolerance (at the reference width).",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
+    fb_tolerance_rel: float = param(
+        0.1, "Part of the round-trip tolerance growing with the flow.", low=0.0, high=10.0
+    )
+    texture_min: float = param(
+        0.25,
+        "Least smaller eigenvalue of the structure tensor; 0 = off.",
+        doc="7x7 window, on the frame scaled to a standard deviation of 50 gray levels. "
+        "Untextured asphalt, sky and glare have arbitrary flow.",
+        low=0.0,
+        high=1e6,
+    )
+    photometric: bool = param(
+        True,
+        "Untrusted pixels that the ground's motion explains in gray values are ground.",
+        doc="A pixel whose gray value agrees with the previous frame warped by the ground's "
+        "motion (mean absolute difference over 5x5 under `photometric_tolerance`) is ground "
+        "even where its flow is untrusted or disagrees; untrusted pixels that do not agree "
+        "are obstacles. Off: untrusted pixels are obstacles.",
+    )
+    photometric_tolerance: float = param(
+        6.0, "Tolerance of the photometric test.", unit="gray levels", low=0.0, high=255.0
+    )
 
 
 @dataclass(frozen=True)
-class FieldParams:
+class FieldParams(_Section):
     """Gradient (repulsive) and planar-flow (attractive) parts of the potential field."""
 
-    sigma_px: float = 12.0
-    repulsive_weight: float = 1.0
-    attractive_weight: float = 1.0
-    grid_step_px: int = 16
+    SECTION = "field"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _in_range("field.sigma_px", self.sigma_px, 0.3, 500.0)
-        _in_range("field.repulsive_weight", self.repulsive_weight, 0.0, 1e6)
-        _in_range("field.attractive_weight", self.attractive_weight, 0.0, 1e6)
-        _in_range("field.grid_step_px", self.grid_step_px, 2, 512)
+    sigma_px: float = param(
+        12.0,
+        "Gaussian sigma of the plane before the gradient, pixels.",
+        doc="σ of the Gaussian G in g = ∇(G * d) (eq. 5).",
+        unit="px",
+        low=0.3,
+        high=500.0,
+        flag="--sigma",
+    )
+    repulsive_weight: float = param(
+        1.0,
+        "Weight of the gradient field.",
+        doc="Weight of g (d is 0/255, as in the paper).",
+        low=0.0,
+        high=1e6,
+        flag="--repulsive-weight",
+    )
+    attractive_weight: float = param(
+        1.0,
+        "Weight of the planar flow.",
+        doc="Weight of −û on the plane (eq. 6).",
+        low=0.0,
+        high=1e6,
+        flag="--attractive-weight",
+    )
+    grid_step_px: int = param(
+        16,
+        "Spacing of the arrow grid in the Rerun layers (display only).",
+        unit="px",
+        low=2,
+        high=512,
+    )
 
 
 @dataclass(frozen=True)
-class ControlParams:
+class ControlParams(_Section):
     """Control law: T = Tm cos(theta), R = Rm sin(theta)."""
 
-    max_translation_m: float = 0.05
-    max_rotation_rad: float = 0.2
-    min_motion_px: float = 0.05
+    SECTION = "control"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _in_range("control.max_translation_m", self.max_translation_m, 0.0, 1e3)
-        _in_range("control.max_rotation_rad", self.max_rotation_rad, 0.0, math.pi)
-        _in_range("control.min_motion_px", self.min_motion_px, 0.0, 1e3)
+    max_translation_m: float = param(
+        0.05,
+        "Tm, largest translation per frame, metres.",
+        doc="T = Tm cos θ.",
+        unit="m",
+        low=0.0,
+        high=1e3,
+        flag="--tm",
+    )
+    max_rotation_rad: float = param(
+        0.2,
+        "Rm, largest rotation per frame, radians.",
+        doc="R = Rm sin θ, counter-clockwise positive.",
+        unit="rad",
+        low=0.0,
+        high=math.pi,
+        flag="--rm",
+    )
+    min_motion_px: float = param(
+        0.05,
+        "Below this median planar-flow magnitude T = R = 0.",
+        doc="The frame's status is then `no_motion`.",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
 
 
 @dataclass(frozen=True)
-class FrameParams:
+class FrameParams(_Section):
     """Which part of each frame is processed: a processing scale and a region of interest."""
 
-    scale: float = 0.5
-    min_width_px: int = 160
-    roi_px: tuple[int, int, int, int] | None = None
+    SECTION = "frames"
 
-    def validate(self) -> None:
-        """Raise UsageError on an out-of-range value."""
-        _in_range("frames.scale", self.scale, 0.05, 4.0)
-        _in_range("frames.min_width_px", self.min_width_px, 0, 100_000)
-        if self.roi_px is not None:
-            if len(self.roi_px) != 4:
-                raise UsageError("frames.roi_px must be four integers: x, y, width, height")
-            x, y, w, h = self.roi_px
-            if x < 0 or y < 0 or w < 8 or h < 8:
-                raise UsageError(
-                    f"frames.roi_px = {list(self.roi_px)} is invalid: x and y must be >= 0, "
-                    "width and height >= 8 pixels"
-                )
+    scale: float = param(
+        0.5,
+        "Processing scale of the frames.",
+        doc="640x480 input is processed at 320x240.",
+        low=0.05,
+        high=4.0,
+        flag="--scale",
+    )
+    min_width_px: int = param(
+        160,
+        "The processing scale is raised (never above 1) where a frame would be narrower.",
+        doc="Too few pixels to tell planes apart (a 256x96 robot camera is processed at "
+        "160x60, not 128x48).",
+        unit="px",
+        low=0,
+        high=100_000,
+    )
+    roi_px: tuple[int, int, int, int] | None = param(
+        None,
+        "Region of interest x,y,width,height in input pixels (cropped before scaling).",
+        unit="px",
+        flag="--roi",
+        metavar="X,Y,W,H",
+        rule=_roi_rule,
+        allowed="x, y ≥ 0; width, height ≥ 8",
+    )
+
+
+SECTIONS: tuple[tuple[str, type], ...] = (
+    ("flow", FlowParams),
+    ("plane", PlaneParams),
+    ("ground", GroundParams),
+    ("confidence", ConfidenceParams),
+    ("field", FieldParams),
+    ("control", ControlParams),
+    ("frames", FrameParams),
+    ("limits", LimitsParams),
+)
+"""The sections of the parameter file and their records: the pipeline's parameter table."""
 
 
 @dataclass(frozen=True)
@@ -235,19 +518,9 @@ class PipelineParams:
     limits: LimitsParams = dataclasses.field(default_factory=LimitsParams)
 
     def validate(self) -> PipelineParams:
-        """Raise UsageError on an out-of-range value; return self."""
-        sections = (
-            self.flow,
-            self.plane,
-            self.ground,
-            self.confidence,
-            self.field,
-            self.control,
-            self.frames,
-        )
-        for section in sections:
-            section.validate()
-        self.limits.validate()
+        """Raise UsageError on a value of the wrong type or out of range; return self."""
+        for name, _ in SECTIONS:
+            check(getattr(self, name), name)
         return self
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> PipelineParams:
@@ -256,9 +529,12 @@ class PipelineParams:
         for dotted, value in overrides.items():
             if value is None:
                 continue
-            section_name, _, key = dotted.partition(".")
-            section = getattr(result, section_name)
-            result = replace(result, **{section_name: _replace_checked(section, key, value)})
+            section, _, key = dotted.partition(".")
+            if section not in dict(SECTIONS) or not key:
+                known = ", ".join(name for name, _ in SECTIONS)
+                raise UsageError(f"unknown parameter {dotted}; the sections are: {known}")
+            record = set_values(getattr(result, section), {key: value}, section=section)
+            result = replace(result, **{section: record})
         return result
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -272,56 +548,6 @@ class PipelineParams:
                 if v is not None
             }
         return out
-
-
-_Section = TypeVar("_Section")
-
-
-def _replace_checked(section: _Section, key: str, value: Any) -> _Section:
-    """Replace one field of a section record, checking its name and type."""
-    names = {f.name: f for f in fields(section)}  # type: ignore[arg-type]
-    if key not in names:
-        section_name = type(section).__name__
-        raise UsageError(f"unknown parameter {key!r} in {section_name}; known: {sorted(names)}")
-    current = getattr(section, key)
-    value = _coerce(key, value, current, str(names[key].type))
-    return replace(section, **{key: value})  # type: ignore[type-var]
-
-
-def _coerce(key: str, value: Any, current: Any, type_text: str) -> Any:
-    """Coerce a TOML or CLI value to the type of the field it sets."""
-    if "tuple[float" in type_text:
-        if not isinstance(value, (list, tuple)) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            for v in value
-        ):
-            raise UsageError(f"{key} must be a list of numbers, got {value!r}")
-        return tuple(float(v) for v in value)
-    if "tuple" in type_text:
-        if not isinstance(value, (list, tuple)) or not all(
-            isinstance(v, int) and not isinstance(v, bool) for v in value
-        ):
-            raise UsageError(f"{key} must be a list of integers, got {value!r}")
-        return tuple(value)
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise UsageError(f"{key} must be true or false, got {value!r}")
-        return value
-    if isinstance(current, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise UsageError(f"{key} must be an integer, got {value!r}")
-        return value
-    if isinstance(current, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise UsageError(f"{key} must be a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise UsageError(f"{key} must be finite, got {value!r}")
-        return float(value)
-    if isinstance(current, str):
-        if not isinstance(value, str):
-            raise UsageError(f"{key} must be a string, got {value!r}")
-        return value
-    return value
 
 
 def load_params(path: Path | None, base: PipelineParams | None = None) -> PipelineParams:
@@ -345,7 +571,7 @@ def params_from_mapping(
 ) -> PipelineParams:
     """Build parameters from nested ``{section: {key: value}}`` data over ``base``."""
     params = base or PipelineParams()
-    sections = {f.name for f in fields(params)}
+    sections = [name for name, _ in SECTIONS]
     overrides: dict[str, Any] = {}
     for section, table in data.items():
         if section not in sections:
@@ -360,17 +586,41 @@ def params_from_mapping(
         raise UsageError(f"{origin}: {exc}") from None
 
 
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """Parse one ``--set section.key=value``: the value as TOML, else as a bare string."""
+    dotted, sep, raw = text.partition("=")
+    dotted = dotted.strip()
+    if not sep or "." not in dotted or not raw.strip():
+        raise UsageError(f"--set must be section.key=value, got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word: --set flow.method=lk
+    return dotted, value
+
+
+def params_with_assignments(params: PipelineParams, assignments: list[str]) -> PipelineParams:
+    """Apply ``--set section.key=value`` assignments in order (later ones win)."""
+    for text in assignments:
+        dotted, value = parse_assignment(text)
+        try:
+            params = params.with_overrides({dotted: value})
+        except UsageError as exc:
+            raise UsageError(f"--set {text}: {exc}") from None
+    return params
+
+
 def params_to_toml(params: PipelineParams, *, header: str = "") -> str:
     """Serialise parameters as TOML that ``load_params`` reads back."""
     lines = [f"# {line}" for line in header.splitlines()]
     for section, table in params.to_dict().items():
         lines.append(f"\n[{section}]")
         for key, value in table.items():
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{key} = {toml_value(value)}")
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
-def _toml_value(value: Any) -> str:
+def toml_value(value: Any) -> str:
     """Format one scalar or list as a TOML value."""
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -378,21 +628,155 @@ def _toml_value(value: Any) -> str:
         return repr(value)
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {show(value)} as TOML")
 
 
-def _choice(name: str, value: Any, allowed: tuple[Any, ...]) -> None:
-    """Raise UsageError unless value is one of allowed."""
-    if value not in allowed:
-        options = ", ".join(str(a) for a in allowed)
-        raise UsageError(f"{name} = {value!r} is not one of: {options}")
+Fallback = Literal["keep", "rotate"]
+FALLBACKS: tuple[str, ...] = get_args(Fallback)
 
 
-def _in_range(name: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
-    """Raise UsageError unless low <= value <= high (low < value when low_open)."""
-    ok = (value > low if low_open else value >= low) and value <= high
-    if not ok or (isinstance(value, float) and not math.isfinite(value)):
-        bound = ">" if low_open else ">="
-        raise UsageError(f"{name} = {value!r} is out of range: must be {bound} {low} and <= {high}")
+@dataclass(frozen=True)
+class CameraParams:
+    """A camera on the robot: mounting, intrinsics, resolution and radial distortion.
+
+    ``distortion_k1`` is OpenCV's first radial coefficient: a pixel at normalised
+    undistorted position (x, y), r^2 = x^2 + y^2, appears at (x, y) (1 + k1 r^2), so
+    ``cv2.undistortPoints`` with ``dist = [k1, 0, 0, 0, 0]`` removes it; k1 < 0 is barrel
+    distortion (wide-angle lenses), 0 (the default) a pinhole.
+    """
+
+    height_m: float = param(0.4, "Camera height above the floor.", unit="m", low=0.02, high=5.0)
+    pitch_deg: float = param(28.0, "Downward pitch.", unit="deg", low=-30.0, high=89.0)
+    focal_px: float = param(300.0, "Focal length.", unit="px", low=10.0, high=10000.0)
+    width_px: int = param(320, "Image width.", unit="px", low=16, high=4096)
+    height_px: int = param(240, "Image height.", unit="px", low=16, high=4096)
+    forward_offset_m: float = param(
+        0.0, "Camera ahead of the robot's centre.", unit="m", low=-2.0, high=2.0
+    )
+    distortion_k1: float = param(
+        0.0,
+        "OpenCV's first radial distortion coefficient (k1 < 0: barrel).",
+        doc="Must not fold the image corners back: k1 > -4 / (27 r^2), r the corner's "
+        "distance from the principal point over the focal length.",
+        low=-1.0,
+        high=1.0,
+    )
+
+    def validate(self) -> CameraParams:
+        """Raise UsageError on an out-of-range value; return self."""
+        check(self, "camera")
+        if self.distortion_k1 < 0:
+            # r (1 + k1 r^2) grows only up to r = 1 / sqrt(-3 k1), where it reaches
+            # 2 / (3 sqrt(-3 k1)); beyond it the lens would fold the image back.
+            corner = self.corner_radius()
+            limit = 2.0 / (3.0 * math.sqrt(-3.0 * self.distortion_k1))
+            if corner >= limit:
+                k1_min = -4.0 / (27.0 * corner * corner)
+                raise UsageError(
+                    f"camera.distortion_k1 = {self.distortion_k1!r} folds the image corners "
+                    f"back (focal {self.focal_px:g} px, {self.width_px}x{self.height_px}): "
+                    f"must be > {k1_min:.4f}"
+                )
+        return self
+
+    def corner_radius(self) -> float:
+        """Return the image corner's distance from the principal point over the focal length."""
+        return math.hypot((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0) / self.focal_px
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Settings of one closed-loop run (the controller's own are in PipelineParams)."""
+
+    steps: int = param(500, "Steps (frames) per trial.", low=1, high=10_000_000, flag="--steps")
+    dt_s: float = param(
+        0.1,
+        "Seconds per step (video frame interval).",
+        unit="s",
+        low=1e-4,
+        high=100.0,
+        flag="--dt",
+    )
+    robot_radius_m: float = param(
+        0.2,
+        "Robot radius in metres.",
+        doc="It must fit in the map: twice it less than the map's smaller side.",
+        unit="m",
+        low=0.0,
+        high=100.0,
+        flag="--robot-radius",
+    )
+    motion_error: float = param(
+        0.0,
+        "Relative error e: T and R are each multiplied by 1 + U(-e, e) every step.",
+        low=0.0,
+        high=1.0,
+        flag="--motion-error",
+    )
+    plane_error: float = param(
+        0.0,
+        "Fraction of the detected plane's pixels flipped at random before the potential.",
+        low=0.0,
+        high=1.0,
+        flag="--plane-error",
+    )
+    start_translation_m: float = param(
+        0.05,
+        "Translation of the first step, before the pipeline has a command.",
+        doc="`vpcli simulate` sets it to `control.max_translation_m` unless it is set.",
+        unit="m",
+        low=0.0,
+        high=10.0,
+    )
+    fallback: Fallback = param(
+        "keep",
+        "Without a command (no plane / no motion): keep the last command, or rotate in place.",
+        flag="--fallback",
+    )
+    allow_reverse: bool = param(
+        False,
+        "Execute T < 0 (the camera cannot see behind; off: T is clipped at 0).",
+        flag="--allow-reverse",
+    )
+
+    def validate(self) -> SimParams:
+        """Raise UsageError on a value of the wrong type or out of range; return self."""
+        return check(self, "sim")
+
+
+@dataclass(frozen=True)
+class TrialParams:
+    """How many trials a simulation runs, their seed and how their starts vary."""
+
+    count: int = param(1, "Number of seeded trials.", low=1, high=100_000, flag="--trials")
+    seed: int = param(0, "Random seed.", low=0, high=2**63 - 1, flag="--seed")
+    start_jitter_m: float = param(
+        0.0,
+        "Random start offset per trial, up to this many metres in x and y.",
+        doc="At most the map's larger side.",
+        unit="m",
+        low=0.0,
+        flag="--start-jitter",
+    )
+    heading_jitter_deg: float = param(
+        0.0,
+        "Random start heading offset per trial, up to this many degrees.",
+        unit="deg",
+        low=0.0,
+        high=180.0,
+        flag="--heading-jitter-deg",
+    )
+
+    def validate(self) -> TrialParams:
+        """Raise UsageError on a value of the wrong type or out of range; return self."""
+        return check(self, "trials")
+
+
+SIM_SECTIONS: tuple[tuple[str, type], ...] = (
+    ("sim", SimParams),
+    ("trials", TrialParams),
+    ("camera", CameraParams),
+)
+"""The simulator's sections of the parameter table (``vpcli simulate --set``)."""

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vpcli.errors import DecodeError, UsageError
+from vpcli.errors import DecodeError
+from vpcli.schema import check, param
 
 MIB = 1 << 20
 
@@ -22,17 +23,37 @@ MAX_PIXELS_BUDGET = 1_000_000_000
 class LimitsParams:
     """Budgets checked before decoding: pixels per frame and map, bytes per message and chunk."""
 
-    max_frame_pixels: int = 64_000_000
-    max_message_bytes: int = 256 * MIB
-    max_chunk_bytes: int = 256 * MIB
-    max_map_pixels: int = 16_000_000
+    max_frame_pixels: int = param(
+        64_000_000,
+        "Pixels of one decoded frame: image files, image messages, video frames, truth masks.",
+        low=256,
+        high=MAX_PIXELS_BUDGET,
+    )
+    max_message_bytes: int = param(
+        256 * MIB,
+        "Bytes one image decodes to at its full depth.",
+        doc="Width x height x channels x bytes per sample (256 MiB).",
+        unit="bytes",
+        low=4096,
+        high=4096 * MIB,
+    )
+    max_chunk_bytes: int = param(
+        256 * MIB,
+        "Uncompressed bytes of one MCAP chunk (256 MiB).",
+        unit="bytes",
+        low=4096,
+        high=4096 * MIB,
+    )
+    max_map_pixels: int = param(
+        16_000_000,
+        "Pixels of a `simulate` map (4000 x 4000).",
+        low=256,
+        high=MAX_PIXELS_BUDGET,
+    )
 
     def validate(self) -> None:
-        """Raise UsageError on an out-of-range budget."""
-        _in_range("limits.max_frame_pixels", self.max_frame_pixels, 256, MAX_PIXELS_BUDGET)
-        _in_range("limits.max_message_bytes", self.max_message_bytes, 4096, 4096 * MIB)
-        _in_range("limits.max_chunk_bytes", self.max_chunk_bytes, 4096, 4096 * MIB)
-        _in_range("limits.max_map_pixels", self.max_map_pixels, 256, MAX_PIXELS_BUDGET)
+        """Raise UsageError on a budget of the wrong type or out of range."""
+        check(self, "limits")
 
     def check_frame(self, width: int, height: int, where: str) -> None:
         """Raise DecodeError for an empty frame or one over ``max_frame_pixels``."""
@@ -69,9 +90,3 @@ def _mega(pixels: int) -> str:
     if pixels >= 10_000_000:
         return f"{pixels / 1e6:.0f} M"
     return f"{pixels / 1e6:.2f} M" if pixels >= 1_000_000 else str(pixels)
-
-
-def _in_range(name: str, value: int, low: int, high: int) -> None:
-    """Raise UsageError unless low <= value <= high."""
-    if not (low <= value <= high):
-        raise UsageError(f"{name} = {value!r} is out of range: must be >= {low} and <= {high}")

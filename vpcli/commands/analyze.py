@@ -20,6 +20,7 @@ from vpcli.commands.common import (
     QuietOption,
     RrdOption,
     command_errors,
+    recorded_command,
 )
 from vpcli.commands.outputs import (
     RunFolder,
@@ -28,7 +29,14 @@ from vpcli.commands.outputs import (
     write_params,
     write_summary,
 )
-from vpcli.config import PipelineParams, load_params, params_to_toml
+from vpcli.commands.table_options import SET_HELP, add_table_options, flag_overrides
+from vpcli.config import (
+    SECTIONS,
+    PipelineParams,
+    load_params,
+    params_to_toml,
+    params_with_assignments,
+)
 from vpcli.errors import InputError, UsageError, VpcliError
 
 if TYPE_CHECKING:
@@ -41,29 +49,6 @@ if TYPE_CHECKING:
 # runs, so that `vpcli --help` and `--version` start fast (docs/benchmarks-startup.md).
 
 
-class FlowChoice(str, Enum):
-    """Optical flow back ends."""
-
-    dis = "dis"
-    farneback = "farneback"
-    lk = "lk"
-
-
-class PresetChoice(str, Enum):
-    """DIS presets."""
-
-    ultrafast = "ultrafast"
-    fast = "fast"
-    medium = "medium"
-
-
-class ModelChoice(str, Enum):
-    """Planar motion models."""
-
-    affine = "affine"
-    homography = "homography"
-
-
 class TimeChoice(str, Enum):
     """Time bases of MCAP logs."""
 
@@ -71,30 +56,18 @@ class TimeChoice(str, Enum):
     header = "header"
 
 
-PIPE = "Pipeline (override --config)"
-_D = PipelineParams()
+PIPE = "Pipeline (over --config and --set)"
 SEL = "Frame selection"
 OUT = OUTPUTS_PANEL
 INP = "Input"
 
 
-def parse_roi(text: str | None) -> tuple[int, int, int, int] | None:
-    """Parse ``x,y,w,h`` in input pixels."""
-    if text is None:
-        return None
-    parts = text.replace(" ", "").split(",")
-    try:
-        values = tuple(int(p) for p in parts)
-    except ValueError:
-        raise UsageError(f"--roi must be x,y,width,height in pixels, got {text!r}") from None
-    if len(values) != 4:
-        raise UsageError(f"--roi must be x,y,width,height in pixels, got {text!r}")
-    return values[0], values[1], values[2], values[3]
-
-
-def build_params(config: Path | None, overrides: dict[str, Any]) -> PipelineParams:
-    """Defaults, then the config file, then command-line overrides; validated."""
-    return load_params(config).with_overrides(overrides).validate()
+def build_params(
+    config: Path | None, assignments: list[str], flags: Mapping[str, Any]
+) -> PipelineParams:
+    """Defaults, then the config file, then ``--set``, then the named flags; validated."""
+    params = params_with_assignments(load_params(config), assignments)
+    return params.with_overrides(flags).validate()
 
 
 def output_options(values: Mapping[str, Any]) -> OutputOptions:
@@ -120,27 +93,7 @@ def run_settings(
     from vpcli.sources.calibration import camera_request
 
     v = values
-    flow, dis_preset, model = v["flow"], v["dis_preset"], v["model"]
-    params = build_params(
-        v["config"],
-        {
-            "flow.method": flow.value if flow else None,
-            "flow.dis_preset": dis_preset.value if dis_preset else None,
-            "plane.model": model.value if model else None,
-            "plane.tolerance_px": v["tolerance"],
-            "plane.tolerance_rel": v["tolerance_rel"],
-            "plane.min_fraction": v["min_plane"],
-            "plane.ransac_iterations": v["ransac_iterations"],
-            "plane.seed": v["seed"],
-            "field.sigma_px": v["sigma"],
-            "field.repulsive_weight": v["repulsive_weight"],
-            "field.attractive_weight": v["attractive_weight"],
-            "control.max_translation_m": v["tm"],
-            "control.max_rotation_rad": v["rm"],
-            "frames.scale": v["scale"],
-            "frames.roi_px": parse_roi(v["roi"]),
-        },
-    )
+    params = build_params(v["config"], v["set_"] or [], flag_overrides(v, SECTIONS))
     selection = FrameSelection(
         start_s=v["start"], end_s=v["end"], every=v["every"], max_frames=v["max_frames"]
     )
@@ -321,140 +274,9 @@ def analyze(
             "--max-frames", help="Read at most N frames.", rich_help_panel=SEL, metavar="N"
         ),
     ] = None,
-    flow: Annotated[
-        FlowChoice | None,
-        typer.Option(
-            "--flow",
-            help="Optical flow back end.",
-            show_default=str(_D.flow.method),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    dis_preset: Annotated[
-        PresetChoice | None,
-        typer.Option(
-            "--dis-preset",
-            help="DIS preset.",
-            show_default=str(_D.flow.dis_preset),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    model: Annotated[
-        ModelChoice | None,
-        typer.Option(
-            "--model",
-            help="Planar motion model.",
-            show_default=str(_D.plane.model),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    tolerance: Annotated[
-        float | None,
-        typer.Option(
-            "--tolerance",
-            help="Plane tolerance, pixels of the processed image.",
-            show_default=str(_D.plane.tolerance_px),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    tolerance_rel: Annotated[
-        float | None,
-        typer.Option(
-            "--tolerance-rel",
-            help="Extra tolerance relative to the planar flow magnitude.",
-            show_default=str(_D.plane.tolerance_rel),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    min_plane: Annotated[
-        float | None,
-        typer.Option(
-            "--min-plane",
-            help="Least fraction of the image the plane must cover.",
-            show_default=str(_D.plane.min_fraction),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    ransac_iterations: Annotated[
-        int | None,
-        typer.Option(
-            "--ransac-iterations",
-            help="RANSAC iterations.",
-            show_default=str(_D.plane.ransac_iterations),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    seed: Annotated[
-        int | None,
-        typer.Option(
-            "--seed",
-            help="Seed of the robust fit.",
-            show_default=str(_D.plane.seed),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    sigma: Annotated[
-        float | None,
-        typer.Option(
-            "--sigma",
-            help="Gaussian sigma of the plane before the gradient, pixels.",
-            show_default=str(_D.field.sigma_px),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    repulsive_weight: Annotated[
-        float | None,
-        typer.Option(
-            "--repulsive-weight",
-            help="Weight of the gradient field.",
-            show_default=str(_D.field.repulsive_weight),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    attractive_weight: Annotated[
-        float | None,
-        typer.Option(
-            "--attractive-weight",
-            help="Weight of the planar flow.",
-            show_default=str(_D.field.attractive_weight),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    tm: Annotated[
-        float | None,
-        typer.Option(
-            "--tm",
-            help="Tm, largest translation per frame, metres.",
-            show_default=str(_D.control.max_translation_m),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    rm: Annotated[
-        float | None,
-        typer.Option(
-            "--rm",
-            help="Rm, largest rotation per frame, radians.",
-            show_default=str(_D.control.max_rotation_rad),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    scale: Annotated[
-        float | None,
-        typer.Option(
-            "--scale",
-            help="Processing scale of the frames.",
-            show_default=str(_D.frames.scale),
-            rich_help_panel=PIPE,
-        ),
-    ] = None,
-    roi: Annotated[
-        str | None,
-        typer.Option(
-            "--roi",
-            help="Region of interest x,y,width,height in input pixels (cropped before scaling).",
-            rich_help_panel=PIPE,
-            metavar="X,Y,W,H",
-        ),
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help=SET_HELP, metavar="SECTION.KEY=VALUE", rich_help_panel=PIPE),
     ] = None,
     camera: Annotated[
         str | None,
@@ -474,12 +296,14 @@ def analyze(
             rich_help_panel=INP,
         ),
     ] = None,
+    **table_values: Any,
 ) -> None:
     """Analyse a video, image folder or MCAP log: control force, T and R for every frame."""
     from vpcli.sources import open_source
 
-    params, selection, options, requested = run_settings(locals())
-    outputs = output_options(locals())
+    values = {**locals(), **table_values}
+    params, selection, options, requested = run_settings(values)
+    outputs = output_options(values)
     check_input_options(
         inputs,
         {
@@ -504,13 +328,16 @@ def analyze(
         rrd=rrd,
         quiet=quiet,
         outputs=outputs,
-        command=" ".join(["vpcli", "analyze", *sys.argv[2:]]) if len(sys.argv) > 1 else "",
+        command=recorded_command(sys.argv),
         camera=requested,
     )
     if not quiet:
         print_summary(summary, folder, rrd=rrd)
     if error is not None:
         raise error
+
+
+add_table_options(analyze, SECTIONS, PIPE)
 
 
 KIND_NAMES = {"images": "image folders", "mcap": "MCAP logs", "video": "video files"}

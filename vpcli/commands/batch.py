@@ -10,7 +10,13 @@ from typing import Annotated, Any
 import typer
 
 from vpcli.commands import analyze
-from vpcli.commands.common import OUTPUTS_PANEL, ForceOption, QuietOption, command_errors
+from vpcli.commands.common import (
+    OUTPUTS_PANEL,
+    ForceOption,
+    QuietOption,
+    command_errors,
+    recorded_command,
+)
 
 RUN = "Batch"
 
@@ -93,7 +99,7 @@ def _batch(
         scheduler=scheduler or None,
         force=force,
         progress=progress_enabled(quiet),
-        command=" ".join(["vpcli", "batch", *sys.argv[2:]]) if len(sys.argv) > 1 else "",
+        command=recorded_command(sys.argv),
     )
     outcome = run_batch(list(inputs or []), settings, options, from_list=from_list)
     if not quiet:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import shlex
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any, ParamSpec, TextIO, TypeVar
 
 import typer
@@ -147,3 +148,12 @@ def command_errors(func: Callable[P, R]) -> Callable[P, R]:
             sys.stdout = real
 
     return wrapper
+
+
+def recorded_command(argv: Sequence[str]) -> str:
+    """Return the command line a run records: ``vpcli`` and the arguments after the program.
+
+    ``argv`` is ``sys.argv``: ``[program, --debug, analyze, X]`` is recorded as
+    ``vpcli --debug analyze X`` (quoted for a shell where needed); no arguments: "".
+    """
+    return shlex.join(["vpcli", *argv[1:]]) if len(argv) > 1 else ""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
-from enum import Enum
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -18,9 +18,19 @@ from vpcli.commands.common import (
     command_errors,
 )
 from vpcli.commands.outputs import lock_folder
-from vpcli.config import PipelineParams, load_params
+from vpcli.commands.table_options import SET_HELP, add_table_options, flag_overrides
+from vpcli.config import (
+    SECTIONS,
+    PipelineParams,
+    SimParams,
+    TrialParams,
+    load_params,
+    params_with_assignments,
+    parse_assignment,
+)
 from vpcli.errors import UsageError
 from vpcli.files import inside, part_path, refuse_overwriting_inputs
+from vpcli.schema import set_values
 
 if TYPE_CHECKING:
     from vpcli.sim.session import RecordingSink, Sinks
@@ -36,11 +46,11 @@ ERR = "Errors and trials"
 OUT = OUTPUTS_PANEL
 
 
-class FallbackChoice(str, Enum):
-    """What the robot does when the pipeline gives no command."""
-
-    keep = "keep"
-    rotate = "rotate"
+TABLE = (("sim", SimParams), ("trials", TrialParams))
+"""The simulator's sections of the parameter table with flags here (camera: the sidecar's)."""
+PANELS = {"": ROBOT, "sim.motion_error": ERR, "sim.plane_error": ERR, "trials": ERR}
+MAP_SECTIONS = ("camera", "start")
+"""Sidecar tables that ``--set`` overrides (over the sidecar, under the named options)."""
 
 
 def _open_rerun(path: Path, name: str, params: PipelineParams) -> RecordingSink:
@@ -104,18 +114,18 @@ def simulate(
             metavar="FILE",
         ),
     ] = None,
-    steps: Annotated[
-        int, typer.Option("--steps", help="Steps (frames) per trial.", rich_help_panel=ROBOT)
-    ] = 500,
-    dt: Annotated[
-        float,
+    set_: Annotated[
+        list[str] | None,
         typer.Option(
-            "--dt", help="Seconds per step (video frame interval).", rich_help_panel=ROBOT
+            "--set",
+            help=SET_HELP.replace(
+                "see docs/parameters.md",
+                "[sim], [trials], [camera], [start] "
+                "and the pipeline's sections; see docs/parameters.md",
+            ),
+            metavar="SECTION.KEY=VALUE",
         ),
-    ] = 0.1,
-    robot_radius: Annotated[
-        float, typer.Option("--robot-radius", help="Robot radius in metres.", rich_help_panel=ROBOT)
-    ] = 0.2,
+    ] = None,
     max_translation: Annotated[
         float | None,
         typer.Option(
@@ -134,59 +144,6 @@ def simulate(
             show_default="0.025",
         ),
     ] = None,
-    fallback: Annotated[
-        FallbackChoice,
-        typer.Option(
-            "--fallback",
-            help="Without a command (no plane / no motion): keep the "
-            "last command, or rotate in place.",
-            rich_help_panel=ROBOT,
-        ),
-    ] = FallbackChoice.keep,
-    allow_reverse: Annotated[
-        bool,
-        typer.Option(
-            "--allow-reverse",
-            help="Execute T < 0 (the camera cannot see behind; off: T is clipped at 0).",
-            rich_help_panel=ROBOT,
-        ),
-    ] = False,
-    motion_error: Annotated[
-        float,
-        typer.Option(
-            "--motion-error",
-            help="Relative error e: T and R are each multiplied by 1 + U(-e, e) every step.",
-            rich_help_panel=ERR,
-        ),
-    ] = 0.0,
-    plane_error: Annotated[
-        float,
-        typer.Option(
-            "--plane-error",
-            help="Fraction of the detected plane's pixels flipped at random before the potential.",
-            rich_help_panel=ERR,
-        ),
-    ] = 0.0,
-    trials: Annotated[
-        int, typer.Option("--trials", help="Number of seeded trials.", rich_help_panel=ERR)
-    ] = 1,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed.", rich_help_panel=ERR)] = 0,
-    start_jitter: Annotated[
-        float,
-        typer.Option(
-            "--start-jitter",
-            help="Random start offset per trial, up to this many metres in x and y.",
-            rich_help_panel=ERR,
-        ),
-    ] = 0.0,
-    heading_jitter_deg: Annotated[
-        float,
-        typer.Option(
-            "--heading-jitter-deg",
-            help="Random start heading offset per trial, up to this many degrees.",
-            rich_help_panel=ERR,
-        ),
-    ] = 0.0,
     metres_per_pixel: Annotated[
         float | None,
         typer.Option(
@@ -260,15 +217,21 @@ def simulate(
             metavar="WIDTHxHEIGHT",
         ),
     ] = None,
+    **table_values: Any,
 ) -> None:
     """Run the visual-potential controller in closed loop in a synthetic map (paper §4.2)."""
     from vpcli.commands.progress import progress_bar, progress_enabled
-    from vpcli.sim.loop import SimParams, sim_pipeline_params
+    from vpcli.sim.loop import sim_pipeline_params
     from vpcli.sim.maps import load_map
     from vpcli.sim.session import SessionOptions, prepare, run_session
 
     size = parse_resolution(resolution)
-    overrides: dict[str, Any] = {
+    records, pipeline_sets, map_sets = split_assignments(set_ or [])
+    flags = flag_overrides(table_values, TABLE)
+    for dotted, value in flags.items():
+        section, _, key = dotted.partition(".")
+        records[section] = set_values(records[section], {key: value}, section=section)
+    named: dict[str, Any] = {
         "metres_per_pixel": metres_per_pixel,
         "start.x_m": start_x,
         "start.y_m": start_y,
@@ -279,50 +242,37 @@ def simulate(
         "camera.width_px": None if size is None else size[0],
         "camera.height_px": None if size is None else size[1],
     }
+    overrides = {**map_sets, **{k: v for k, v in named.items() if v is not None}}
     params = (
-        load_params(config, base=sim_pipeline_params())
+        params_with_assignments(load_params(config, base=sim_pipeline_params()), pipeline_sets)
         .with_overrides(
             {"control.max_translation_m": max_translation, "control.max_rotation_rad": max_rotation}
         )
         .validate()
     )
     env = load_map(map_path, overrides=overrides, limits=params.limits)
-    sim = SimParams(
-        steps=steps,
-        dt_s=dt,
-        robot_radius_m=robot_radius,
-        motion_error=motion_error,
-        plane_error=plane_error,
-        start_translation_m=params.control.max_translation_m,
-        fallback=fallback.value,  # type: ignore[arg-type]
-        allow_reverse=allow_reverse,
-    ).validate()
-    if not (1 <= trials <= 100_000):
-        raise UsageError(f"--trials = {trials} is out of range: must be in [1, 100000]")
-    if seed < 0:
-        raise UsageError(f"--seed = {seed} must be >= 0")
+    sim: SimParams = records["sim"]
+    if not any(a.partition("=")[0].strip() == "sim.start_translation_m" for a in set_ or []):
+        sim = replace(sim, start_translation_m=params.control.max_translation_m)
+    sim.validate()
+    trial: TrialParams = records["trials"].validate()
     size_m = max(env.width_m, env.height_m)
-    if not 0 <= start_jitter <= size_m:  # also false for NaN and infinity
+    if trial.start_jitter_m > size_m:
         raise UsageError(
-            f"--start-jitter must be a finite number of metres from 0 to the map's size "
-            f"({size_m:g} m), got {start_jitter}"
-        )
-    if not 0 <= heading_jitter_deg <= 180:
-        raise UsageError(
-            f"--heading-jitter-deg must be a finite number of degrees from 0 to 180, "
-            f"got {heading_jitter_deg}"
+            f"trials.start_jitter_m = {trial.start_jitter_m!r} (--start-jitter) is out of range: "
+            f"must be <= the map's larger side ({size_m:g} m)"
         )
     options = SessionOptions(
-        trials=trials,
-        seed=seed,
-        start_jitter_m=start_jitter,
-        heading_jitter_rad=math.radians(heading_jitter_deg),
+        trials=trial.count,
+        seed=trial.seed,
+        start_jitter_m=trial.start_jitter_m,
+        heading_jitter_rad=math.radians(trial.heading_jitter_deg),
         rrd=rrd,
     )
-    if 2 * robot_radius >= min(env.width_m, env.height_m):
+    if 2 * sim.robot_radius_m >= min(env.width_m, env.height_m):
         raise UsageError(
-            f"--robot-radius {robot_radius} m does not fit in the map "
-            f"({env.width_m:g} m x {env.height_m:g} m)"
+            f"sim.robot_radius_m = {sim.robot_radius_m!r} m (--robot-radius) does not fit in "
+            f"the map ({env.width_m:g} m x {env.height_m:g} m)"
         )
     folder = out if out is not None else Path("runs") / f"sim-{map_path.stem}"
     check_inputs(folder, [map_path, map_path.with_suffix(".toml"), *([config] if config else [])])
@@ -334,7 +284,7 @@ def simulate(
             stop_on_signals() as stop,
             progress_bar(
                 f"simulate {map_path.name}",
-                steps * trials,
+                sim.steps * trial.count,
                 enabled=progress_enabled(quiet),
                 unit="steps",
             ) as advance,
@@ -354,6 +304,36 @@ def simulate(
     error = stop.error()
     if error is not None:
         raise error
+
+
+add_table_options(simulate, TABLE, PANELS)
+
+
+def split_assignments(
+    assignments: list[str],
+) -> tuple[dict[str, Any], list[str], dict[str, Any]]:
+    """Sort ``--set`` into the simulator's records, the pipeline's and the map's overrides."""
+    records: dict[str, Any] = {name: cls() for name, cls in TABLE}
+    pipeline: list[str] = []
+    map_sets: dict[str, Any] = {}
+    known = [*(name for name, _ in TABLE), *MAP_SECTIONS, *(name for name, _ in SECTIONS)]
+    for text in assignments:
+        dotted, value = parse_assignment(text)
+        section, _, key = dotted.partition(".")
+        if section in records:
+            try:
+                records[section] = set_values(records[section], {key: value}, section=section)
+            except UsageError as exc:
+                raise UsageError(f"--set {text}: {exc}") from None
+        elif section in MAP_SECTIONS:
+            map_sets[dotted] = value
+        elif section in dict(SECTIONS):
+            pipeline.append(text)
+        else:
+            raise UsageError(
+                f"--set {text}: unknown section [{section}]; known: {', '.join(known)}"
+            )
+    return records, pipeline, map_sets
 
 
 def check_inputs(folder: Path, inputs: list[Path]) -> None:

@@ -343,7 +343,6 @@ def candidates(
     if ground.use_region:
         sel = trusted & samples.region
         if int(sel.sum()) >= 8:
-            cv2.setRNGSeed(plane.seed)
             fit = fit_planar_motion(
                 samples.src[sel], samples.dst[sel], plane, threshold_px=threshold_px
             )
@@ -357,7 +356,6 @@ def candidates(
     for _ in range(ground.candidates):
         if int(left.sum()) < 8:
             break
-        cv2.setRNGSeed(plane.seed)
         fit = fit_planar_motion(
             samples.src[left], samples.dst[left], plane, threshold_px=threshold_px
         )

@@ -43,6 +43,11 @@ def fit_planar_motion(
     minimum = 3 if params.model == "affine" else 4
     if len(src) < max(minimum, 8):
         return None
+    if params.seed:
+        # OpenCV's RANSAC and LMedS draw with their own fixed generator: the seed decides
+        # the order of the samples, and so which ones they draw (seed 0: grid order).
+        order = np.random.default_rng(params.seed).permutation(len(src))
+        src, dst = src[order], dst[order]
     m: Any
     inliers: Any
     if params.robust_method == "magsac":

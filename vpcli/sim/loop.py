@@ -10,20 +10,17 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from vpcli.config import PipelineParams
+from vpcli.config import SimParams as SimParams
+from vpcli.config import TrialParams as TrialParams
 from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8, Status
-from vpcli.errors import UsageError
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
 from vpcli.sim.render import Frame, Renderer
 from vpcli.sim.robot import first_contact, move
-
-Fallback = Literal["keep", "rotate"]
-FALLBACKS: tuple[str, ...] = ("keep", "rotate")
 
 SIM_OVERRIDES: dict[str, object] = {
     "control.max_translation_m": 0.05,
@@ -49,37 +46,6 @@ SIM_OVERRIDES: dict[str, object] = {
 def sim_pipeline_params(base: PipelineParams | None = None) -> PipelineParams:
     """Return the pipeline parameters the simulator uses by default."""
     return (base or PipelineParams()).with_overrides(SIM_OVERRIDES)
-
-
-@dataclass(frozen=True)
-class SimParams:
-    """Settings of one closed-loop run (the controller's own are in PipelineParams)."""
-
-    steps: int = 500
-    dt_s: float = 0.1
-    robot_radius_m: float = 0.2
-    motion_error: float = 0.0
-    plane_error: float = 0.0
-    start_translation_m: float = 0.05
-    fallback: Fallback = "keep"
-    allow_reverse: bool = False
-
-    def validate(self) -> SimParams:
-        """Raise UsageError on an out-of-range value; return self."""
-        checks = (
-            ("steps", self.steps, 1, 10_000_000),
-            ("dt", self.dt_s, 1e-4, 100.0),
-            ("robot radius", self.robot_radius_m, 0.0, 100.0),
-            ("motion error", self.motion_error, 0.0, 1.0),
-            ("plane error", self.plane_error, 0.0, 1.0),
-            ("start translation", self.start_translation_m, 0.0, 10.0),
-        )
-        for name, value, low, high in checks:
-            if not (low <= value <= high) or not math.isfinite(value):
-                raise UsageError(f"{name} = {value!r} is out of range: must be in [{low}, {high}]")
-        if self.fallback not in FALLBACKS:
-            raise UsageError(f"fallback {self.fallback!r} is not one of: {', '.join(FALLBACKS)}")
-        return self
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +17,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.config import CameraParams as CameraParams
 from vpcli.errors import InputError, UsageError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
+from vpcli.schema import check, param, set_values
 from vpcli.sim.appearance import Appearance
 
 if sys.version_info >= (3, 11):
@@ -52,65 +54,16 @@ class MovingBox:
     texture moves with it); the closed loop does not collide with it.
     """
 
-    x_m: float
-    y_m: float
-    heading_rad: float
-    length_m: float = 4.2
-    width_m: float = 1.8
-    height_m: float = 1.5
+    x_m: float = param(MISSING, "Centre x in the world frame.", unit="m")
+    y_m: float = param(MISSING, "Centre y in the world frame.", unit="m")
+    heading_rad: float = param(MISSING, "Heading of its length, CCW from +x.", unit="rad")
+    length_m: float = param(4.2, "Length along the heading.", unit="m", low=0.01, high=100.0)
+    width_m: float = param(1.8, "Width across the heading.", unit="m", low=0.01, high=100.0)
+    height_m: float = param(1.5, "Height.", unit="m", low=0.01, high=100.0)
 
     def validate(self) -> MovingBox:
         """Raise UsageError on an out-of-range size; return self."""
-        _check("moving box length_m", self.length_m, 0.01, 100.0)
-        _check("moving box width_m", self.width_m, 0.01, 100.0)
-        _check("moving box height_m", self.height_m, 0.01, 100.0)
-        return self
-
-
-@dataclass(frozen=True)
-class CameraParams:
-    """A camera on the robot: mounting, intrinsics, resolution and radial distortion.
-
-    ``distortion_k1`` is OpenCV's first radial coefficient: a pixel at normalised
-    undistorted position (x, y), r^2 = x^2 + y^2, appears at (x, y) (1 + k1 r^2), so
-    ``cv2.undistortPoints`` with ``dist = [k1, 0, 0, 0, 0]`` removes it; k1 < 0 is barrel
-    distortion (wide-angle lenses), 0 (the default) a pinhole.
-    """
-
-    height_m: float = 0.4
-    pitch_deg: float = 28.0
-    focal_px: float = 300.0
-    width_px: int = 320
-    height_px: int = 240
-    forward_offset_m: float = 0.0
-    distortion_k1: float = 0.0
-
-    def validate(self) -> CameraParams:
-        """Raise UsageError on an out-of-range value; return self."""
-        _check("camera.height_m", self.height_m, 0.02, 5.0)
-        _check("camera.pitch_deg", self.pitch_deg, -30.0, 89.0)
-        _check("camera.focal_px", self.focal_px, 10.0, 10000.0)
-        _check("camera.width_px", self.width_px, 16, 4096)
-        _check("camera.height_px", self.height_px, 16, 4096)
-        _check("camera.forward_offset_m", self.forward_offset_m, -2.0, 2.0)
-        _check("camera.distortion_k1", self.distortion_k1, -1.0, 1.0)
-        if self.distortion_k1 < 0:
-            # r (1 + k1 r^2) grows only up to r = 1 / sqrt(-3 k1), where it reaches
-            # 2 / (3 sqrt(-3 k1)); beyond it the lens would fold the image back.
-            corner = self.corner_radius()
-            limit = 2.0 / (3.0 * math.sqrt(-3.0 * self.distortion_k1))
-            if corner >= limit:
-                k1_min = -4.0 / (27.0 * corner * corner)
-                raise UsageError(
-                    f"camera.distortion_k1 = {self.distortion_k1!r} folds the image corners "
-                    f"back (focal {self.focal_px:g} px, {self.width_px}x{self.height_px}): "
-                    f"must be > {k1_min:.4f}"
-                )
-        return self
-
-    def corner_radius(self) -> float:
-        """Return the image corner's distance from the principal point over the focal length."""
-        return math.hypot((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0) / self.focal_px
+        return check(self, "moving_box")
 
 
 @dataclass(frozen=True)
@@ -276,19 +229,8 @@ def map_from_mapping(
         heading,
     )
     cam_t = _table(origin, data, "camera")
-    camera = CameraParams()
-    _no_unknown(origin, "camera", cam_t, set(camera.__dataclass_fields__))
-    for key, value in cam_t.items():
-        current = getattr(camera, key)
-        if isinstance(current, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise UsageError(f"{origin}: camera.{key} must be an integer, got {value!r}")
-            camera = replace(camera, **{key: value})  # type: ignore[arg-type]
-        else:
-            number = _number(origin, f"camera.{key}", value)
-            camera = replace(camera, **{key: number})  # type: ignore[arg-type]
     try:
-        camera.validate()
+        camera = set_values(CameraParams(), cam_t, section="camera").validate()
     except UsageError as exc:
         raise UsageError(f"{origin}: {exc}") from None
     height = _number(origin, "obstacle_height_m", data.get("obstacle_height_m", 1.0))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +9,7 @@ from typing import Literal
 
 from vpcli.errors import InputError, UsageError
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
+from vpcli.schema import check, param
 from vpcli.sources.base import Frame, FrameSource, SourceStats, check_fps
 from vpcli.sources.images import IMAGE_SUFFIXES, is_glob
 
@@ -33,41 +33,39 @@ class SourceOptions:
     limits: LimitsParams = DEFAULT_LIMITS
 
 
-@dataclass(frozen=True)
-class FrameSelection:
-    """Which frames of the input to analyse: a time window, a stride and a count."""
-
-    start_s: float = 0.0
-    end_s: float | None = None
-    every: int = 1
-    max_frames: int | None = None
-
-    def validate(self) -> FrameSelection:
-        """Raise UsageError on an invalid selection; return self."""
-        _check_seconds("--start", self.start_s)
-        if self.end_s is not None:
-            _check_seconds("--end", self.end_s)
-        if self.start_s < 0:
-            raise UsageError(f"--start must be >= 0 seconds, got {self.start_s}")
-        if self.end_s is not None and self.end_s <= self.start_s:
-            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
-        if self.every < 1:
-            raise UsageError(f"--every must be >= 1, got {self.every}")
-        if self.max_frames is not None and self.max_frames < 1:
-            raise UsageError(f"--max-frames must be >= 1, got {self.max_frames}")
-        return self
-
-
 MAX_SECONDS = 1e9
 """Largest --start and --end, seconds (about 31 years; nanoseconds stay within int64)."""
 
 
-def _check_seconds(option: str, value: float) -> None:
-    """Raise UsageError unless a time option is a finite number of seconds in range."""
-    if not math.isfinite(value) or abs(value) > MAX_SECONDS:
-        raise UsageError(
-            f"{option} must be a finite number of seconds up to {MAX_SECONDS:g}, got {value}"
-        )
+@dataclass(frozen=True)
+class FrameSelection:
+    """Which frames of the input to analyse: a time window, a stride and a count."""
+
+    start_s: float = param(
+        0.0,
+        "Start at this time, seconds from the first frame.",
+        unit="s",
+        low=0.0,
+        high=MAX_SECONDS,
+        flag="--start",
+    )
+    end_s: float | None = param(
+        None,
+        "Stop after this time, seconds from the first frame.",
+        unit="s",
+        low=0.0,
+        high=MAX_SECONDS,
+        flag="--end",
+    )
+    every: int = param(1, "Analyse every N-th frame.", low=1, flag="--every")
+    max_frames: int | None = param(None, "Read at most N frames.", low=1, flag="--max-frames")
+
+    def validate(self) -> FrameSelection:
+        """Raise UsageError on an invalid selection; return self."""
+        check(self, None)
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
+        return self
 
 
 def select(frames: Iterator[Frame], selection: FrameSelection) -> Iterator[Frame]:
