@@ -11,12 +11,13 @@ PACKAGE = Path(__file__).resolve().parents[1] / "vpcli"
 
 # layer -> the vpcli modules it may import (prefixes)
 ALLOWED = {
-    "core": ("vpcli.core", "vpcli.config", "vpcli.errors"),
+    "core": ("vpcli.core", "vpcli.config", "vpcli.errors", "vpcli.schema"),
     "sources": (
         "vpcli.sources",
         "vpcli.core",
         "vpcli.config",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.limits",
         "vpcli.headers",
         "vpcli.mcap_budget",
@@ -26,6 +27,7 @@ ALLOWED = {
         "vpcli.core",
         "vpcli.config",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.files",
         "vpcli.limits",
         "vpcli.headers",
@@ -36,6 +38,7 @@ ALLOWED = {
         "vpcli.core",
         "vpcli.config",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.files",
         "vpcli.limits",
         "vpcli.headers",
