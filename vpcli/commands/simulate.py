@@ -120,8 +120,8 @@ def simulate(
             "--set",
             help=SET_HELP.replace(
                 "see docs/parameters.md",
-                "[sim], [trials], [camera], [start] "
-                "and the pipeline's sections; see docs/parameters.md",
+                "sections [sim], [trials], [camera], [start] and the pipeline's; "
+                "see docs/parameters.md",
             ),
             metavar="SECTION.KEY=VALUE",
         ),

@@ -76,7 +76,7 @@ def table_parameters(sections: Sections, panels: Panels) -> list[inspect.Paramet
         option = typer.Option(
             p.spec.flag,
             help=p.spec.help,
-            show_default=default_text(p.default),
+            show_default=False if p.kind.base is bool else default_text(p.default),
             rich_help_panel=_panel(panels, dotted),
             metavar=p.spec.metavar,
         )
