@@ -241,14 +241,14 @@ class GroundParams(_Section):
     )
     use_region: bool = param(
         True,
-        "Fit a candidate on the samples of the ground region.",
-        doc="And score every candidate by the share of the region's trusted samples it explains.",
+        "Fit a candidate on the samples of the ground region, and score every candidate by "
+        "the share of the region's trusted samples it explains.",
     )
     region: tuple[float, float, float, float] = param(
         (0.2, 0.8, 0.65, 1.0),
-        "The ground region: x0, x1, y0, y1 as fractions of the processed image.",
-        doc="Of its width and height (the bottom centre: where the robot's floor must be). Set "
-        "it where a hood or bumper covers the bottom of the view.",
+        "The ground region: x0, x1, y0, y1 as fractions of the processed image's size.",
+        doc="The bottom centre: where the robot's floor must be. Set it where a hood or bumper "
+        "covers the bottom of the view.",
         rule=_region_rule,
         allowed="0 ≤ x0 < x1 ≤ 1, 0 ≤ y0 < y1 ≤ 1",
     )
