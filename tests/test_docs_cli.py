@@ -60,8 +60,9 @@ def test_cli_md_names_exactly_the_options_of_each_command(command: str) -> None:
     assert command in docs, f"docs/cli.md has no section for vpcli {command}"
     documented = documented_options(command, docs[command])
     existing = help_options(command)
-    assert not documented - existing, f"documented but not options of {command}"
-    assert not existing - documented, f"options of {command} not in docs/cli.md"
+    extra, missing = sorted(documented - existing), sorted(existing - documented)
+    assert not extra, f"documented but not options of vpcli {command}: {extra}"
+    assert not missing, f"options of vpcli {command} not in docs/cli.md: {missing}"
 
 
 def test_the_help_lists_the_options_the_test_reads() -> None:
