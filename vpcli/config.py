@@ -633,6 +633,49 @@ def toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {show(value)} as TOML")
 
 
+MAX_SECONDS = 1e9
+"""Largest --start and --end, seconds (about 31 years; nanoseconds stay within int64)."""
+
+
+@dataclass(frozen=True)
+class FrameSelection:
+    """Which frames of the input to analyse: a time window, a stride and a count.
+
+    Options of analyze and batch, not sections of the parameter file: its messages name
+    the options (``--every = 0 is out of range: must be >= 1``).
+    """
+
+    start_s: float = param(
+        0.0,
+        "Start at this time, seconds from the first frame.",
+        unit="s",
+        low=0.0,
+        high=MAX_SECONDS,
+        flag="--start",
+        metavar="SECONDS",
+    )
+    end_s: float | None = param(
+        None,
+        "Stop after this time, seconds from the first frame.",
+        unit="s",
+        low=0.0,
+        high=MAX_SECONDS,
+        flag="--end",
+        metavar="SECONDS",
+    )
+    every: int = param(1, "Analyse every N-th frame.", low=1, flag="--every", metavar="N")
+    max_frames: int | None = param(
+        None, "Read at most N frames.", low=1, flag="--max-frames", metavar="N"
+    )
+
+    def validate(self) -> FrameSelection:
+        """Raise UsageError on an invalid selection; return self."""
+        check(self, None)
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
+        return self
+
+
 Fallback = Literal["keep", "rotate"]
 FALLBACKS: tuple[str, ...] = get_args(Fallback)
 

@@ -32,6 +32,7 @@ from vpcli.commands.outputs import (
 from vpcli.commands.table_options import SET_HELP, add_table_options, flag_overrides
 from vpcli.config import (
     SECTIONS,
+    FrameSelection,
     PipelineParams,
     load_params,
     params_to_toml,
@@ -41,7 +42,7 @@ from vpcli.errors import InputError, UsageError, VpcliError
 
 if TYPE_CHECKING:
     from vpcli.run import RunSummary, Sink, StopRequest
-    from vpcli.sources import Frame, FrameSelection, SourceOptions
+    from vpcli.sources import Frame, SourceOptions
     from vpcli.sources.base import SourceStats
     from vpcli.sources.calibration import Calibration, IntrinsicsChoice
 
@@ -58,6 +59,8 @@ class TimeChoice(str, Enum):
 
 PIPE = "Pipeline (over --config and --set)"
 SEL = "Frame selection"
+SELECTION: tuple[tuple[str, type], ...] = (("selection", FrameSelection),)
+"""The frame selection's options, from its table."""
 OUT = OUTPUTS_PANEL
 INP = "Input"
 
@@ -89,15 +92,13 @@ def run_settings(
     ``values`` maps option parameter names (``config``, ``fps``, ``flow``, ...) to values;
     ``vpcli batch`` shares analyze's options through it.
     """
-    from vpcli.sources import FrameSelection, SourceOptions, check_fps
+    from vpcli.sources import SourceOptions, check_fps
     from vpcli.sources.calibration import camera_request
 
     v = values
     params = build_params(v["config"], v["set_"] or [], flag_overrides(v, SECTIONS))
-    selection = FrameSelection(
-        start_s=v["start"], end_s=v["end"], every=v["every"], max_frames=v["max_frames"]
-    )
-    selection.validate()
+    given = flag_overrides(v, SELECTION)
+    selection = FrameSelection(**{k.partition(".")[2]: x for k, x in given.items()}).validate()
     time_base, fps = v["time_base"], v["fps"]
     check_fps(30.0 if fps is None else fps)
     requested = camera_request(v["camera"], v["calibration"])
@@ -246,34 +247,6 @@ def analyze(
             rich_help_panel=INP,
         ),
     ] = False,
-    start: Annotated[
-        float,
-        typer.Option(
-            "--start",
-            help="Start at this time, seconds from the first frame.",
-            rich_help_panel=SEL,
-            metavar="SECONDS",
-        ),
-    ] = 0.0,
-    end: Annotated[
-        float | None,
-        typer.Option(
-            "--end",
-            help="Stop after this time, seconds from the first frame.",
-            rich_help_panel=SEL,
-            metavar="SECONDS",
-        ),
-    ] = None,
-    every: Annotated[
-        int,
-        typer.Option("--every", help="Analyse every N-th frame.", rich_help_panel=SEL, metavar="N"),
-    ] = 1,
-    max_frames: Annotated[
-        int | None,
-        typer.Option(
-            "--max-frames", help="Read at most N frames.", rich_help_panel=SEL, metavar="N"
-        ),
-    ] = None,
     set_: Annotated[
         list[str] | None,
         typer.Option("--set", help=SET_HELP, metavar="SECTION.KEY=VALUE", rich_help_panel=PIPE),
@@ -337,6 +310,7 @@ def analyze(
         raise error
 
 
+add_table_options(analyze, SELECTION, SEL, before="set_")
 add_table_options(analyze, SECTIONS, PIPE)
 
 

@@ -87,19 +87,26 @@ def table_parameters(sections: Sections, panels: Panels) -> list[inspect.Paramet
         else:
             annotation = Annotated[_option_type(p) | None, option]
         default = False if p.kind.base is bool else None
-        kind = inspect.Parameter.KEYWORD_ONLY
+        kind = inspect.Parameter.POSITIONAL_OR_KEYWORD
         out.append(inspect.Parameter(option_name(p), kind, default=default, annotation=annotation))
     return out
 
 
-def add_table_options(func: Callable[..., Any], sections: Sections, panels: Panels) -> None:
-    """Give a command (declared with ``**table_values``) the flags of the table's parameters."""
+def add_table_options(
+    func: Callable[..., Any], sections: Sections, panels: Panels, *, before: str | None = None
+) -> None:
+    """Give a command (declared with ``**table_values``) the flags of the table's parameters.
+
+    They come after its own options, or before the one named ``before``.
+    """
     own = [
         p
         for p in inspect.signature(func, eval_str=True).parameters.values()
         if p.kind is not inspect.Parameter.VAR_KEYWORD
     ]
-    signature = inspect.Signature([*own, *table_parameters(sections, panels)])
+    at = next((i for i, p in enumerate(own) if p.name == before), len(own))
+    new = table_parameters(sections, panels)
+    signature = inspect.Signature([*own[:at], *new, *own[at:]])
     func.__signature__ = signature  # type: ignore[attr-defined]
     func.__annotations__ = {p.name: p.annotation for p in signature.parameters.values()}
 

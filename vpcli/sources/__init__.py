@@ -7,9 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from vpcli.config import FrameSelection
 from vpcli.errors import InputError, UsageError
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
-from vpcli.schema import check, param
 from vpcli.sources.base import Frame, FrameSource, SourceStats, check_fps
 from vpcli.sources.images import IMAGE_SUFFIXES, is_glob
 
@@ -31,41 +31,6 @@ class SourceOptions:
     timestamps: Path | None = None
     """A table of capture times for an image folder (see vpcli.sources.timestamps)."""
     limits: LimitsParams = DEFAULT_LIMITS
-
-
-MAX_SECONDS = 1e9
-"""Largest --start and --end, seconds (about 31 years; nanoseconds stay within int64)."""
-
-
-@dataclass(frozen=True)
-class FrameSelection:
-    """Which frames of the input to analyse: a time window, a stride and a count."""
-
-    start_s: float = param(
-        0.0,
-        "Start at this time, seconds from the first frame.",
-        unit="s",
-        low=0.0,
-        high=MAX_SECONDS,
-        flag="--start",
-    )
-    end_s: float | None = param(
-        None,
-        "Stop after this time, seconds from the first frame.",
-        unit="s",
-        low=0.0,
-        high=MAX_SECONDS,
-        flag="--end",
-    )
-    every: int = param(1, "Analyse every N-th frame.", low=1, flag="--every")
-    max_frames: int | None = param(None, "Read at most N frames.", low=1, flag="--max-frames")
-
-    def validate(self) -> FrameSelection:
-        """Raise UsageError on an invalid selection; return self."""
-        check(self, None)
-        if self.end_s is not None and self.end_s <= self.start_s:
-            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
-        return self
 
 
 def select(frames: Iterator[Frame], selection: FrameSelection) -> Iterator[Frame]:
