@@ -296,7 +296,7 @@ def test_simulate_takes_set_for_its_parameters(tmp_path: Path) -> None:
             "simulate", str(tmp_path / "room.png"), "-o", str(out), "-q", "--no-rrd",
             "--set", "sim.steps=3", "--set", "camera.width_px=160", "--set", "camera.height_px=120",
             "--set", "camera.focal_px=150", "--set", "field.sigma_px=7", "--set", "trials.seed=4",
-            "--steps", "4",
+            "--set", "map.obstacle_height_m=2.5", "--set", "start.heading_deg=90", "--steps", "4",
         ],
     )  # fmt: skip
     assert result.exit_code == 0, result.output
@@ -304,6 +304,8 @@ def test_simulate_takes_set_for_its_parameters(tmp_path: Path) -> None:
     text = json.dumps(settings)
     assert '"steps": 4' in text  # the named option wins over --set
     assert '"focal_px": 150.0' in text and '"width_px": 160' in text
+    assert settings["obstacle_height_m"] == 2.5
+    assert abs(settings["start"]["heading_rad"] - 1.5707963) < 1e-6
     assert load_params(out / "params.toml").field.sigma_px == 7.0
     assert json.loads((out / "summary.json").read_text())["seed"] == 4
 
@@ -315,8 +317,10 @@ def test_simulate_takes_set_for_its_parameters(tmp_path: Path) -> None:
         (["--trials", "0"], "trials.count = 0 is out of range"),
         (["--set", "sim.fallback=stop"], "sim.fallback = 'stop' is not one of: keep, rotate"),
         (["--set", "camera.focal_px=big"], "camera.focal_px must be a finite number"),
-        (["--set", "robot.x=1"], "unknown section [robot]; known: sim, trials, camera, start"),
+        (["--set", "robot.x=1"], "unknown section [robot]; known: sim, trials, camera, start, map"),
         (["--set", "sim.speed=1"], "--set sim.speed=1: unknown parameter sim.speed in [sim]"),
+        (["--set", "map.metres_per_pixel=0"], "metres_per_pixel = 0.0 is out of range"),
+        (["--set", "start.x_m=a"], "start.x_m must be a finite number, got 'a'"),
     ],
 )
 def test_simulate_set_errors(args: list[str], message: str, tmp_path: Path) -> None:

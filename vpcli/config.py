@@ -730,6 +730,35 @@ class CameraParams:
 
 
 @dataclass(frozen=True)
+class MapParams:
+    """The map sidecar's own keys (the top level of ``<map>.toml``)."""
+
+    metres_per_pixel: float | None = param(
+        None,
+        "Map scale; required, in the sidecar or as --metres-per-pixel.",
+        unit="m",
+        low=1e-4,
+        high=10.0,
+    )
+    obstacle_height_m: float = param(
+        1.0, "Height of the walls the obstacles are extruded into.", unit="m", low=0.01, high=100.0
+    )
+    texture_seed: int = param(0, "Seeds the floor, wall and sky textures.", low=0, high=2**63 - 1)
+
+
+@dataclass(frozen=True)
+class StartParams:
+    """The start pose: ``[start]`` of the map sidecar (world frame, docs/simulate.md)."""
+
+    x_m: float | None = param(None, "Start x from the map's left edge; required.", unit="m")
+    y_m: float | None = param(None, "Start y up from the map's bottom edge; required.", unit="m")
+    heading_rad: float = param(0.0, "Start heading, counter-clockwise from +x.", unit="rad")
+    heading_deg: float | None = param(
+        None, "Start heading in degrees; replaces heading_rad when given.", unit="deg"
+    )
+
+
+@dataclass(frozen=True)
 class SimParams:
     """Settings of one closed-loop run (the controller's own are in PipelineParams)."""
 
@@ -821,5 +850,7 @@ SIM_SECTIONS: tuple[tuple[str, type], ...] = (
     ("sim", SimParams),
     ("trials", TrialParams),
     ("camera", CameraParams),
+    ("start", StartParams),
+    ("map", MapParams),
 )
 """The simulator's sections of the parameter table (``vpcli simulate --set``)."""

@@ -46,7 +46,7 @@ def allowed_cell(p: Param) -> str:
         return f"≥ {number(low)}{unit}"
     if high is not None:
         return f"≤ {number(high)}{unit}"
-    return f"any{unit}"
+    return f"any ({p.spec.unit})" if p.spec.unit else "any"
 
 
 def render_table(section: str) -> str:

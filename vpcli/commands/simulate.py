@@ -49,7 +49,7 @@ OUT = OUTPUTS_PANEL
 TABLE = (("sim", SimParams), ("trials", TrialParams))
 """The simulator's sections of the parameter table with flags here (camera: the sidecar's)."""
 PANELS = {"": ROBOT, "sim.motion_error": ERR, "sim.plane_error": ERR, "trials": ERR}
-MAP_SECTIONS = ("camera", "start")
+MAP_SECTIONS = ("camera", "start", "map")
 """Sidecar tables that ``--set`` overrides (over the sidecar, under the named options)."""
 
 
@@ -120,7 +120,7 @@ def simulate(
             "--set",
             help=SET_HELP.replace(
                 "see docs/parameters.md",
-                "sections [sim], [trials], [camera], [start] and the pipeline's; "
+                "sections [sim], [trials], [camera], [start], [map] and the pipeline's; "
                 "see docs/parameters.md",
             ),
             metavar="SECTION.KEY=VALUE",
@@ -326,7 +326,7 @@ def split_assignments(
             except UsageError as exc:
                 raise UsageError(f"--set {text}: {exc}") from None
         elif section in MAP_SECTIONS:
-            map_sets[dotted] = value
+            map_sets[key if section == "map" else dotted] = value  # [map]: the top level
         elif section in dict(SECTIONS):
             pipeline.append(text)
         else:

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import CameraParams as CameraParams
+from vpcli.config import MapParams, StartParams
 from vpcli.errors import InputError, UsageError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
@@ -204,40 +205,28 @@ def map_from_mapping(
     data: Mapping[str, Any], *, occupied: BoolArray, name: str, origin: str = "map"
 ) -> EnvMap:
     """Build a map from sidecar data and an occupancy grid; validate it."""
-    known = {"metres_per_pixel", "start", "camera", "obstacle_height_m", "texture_seed"}
-    unknown = set(data) - known
-    if unknown:
-        raise UsageError(f"{origin}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    if "metres_per_pixel" not in data:
+    own = {k: v for k, v in data.items() if k not in ("start", "camera")}
+    try:
+        top = check(set_values(MapParams(), own, section=""), "")
+        place = check(
+            set_values(StartParams(), _table(origin, data, "start"), section="start"), "start"
+        )
+        camera = set_values(CameraParams(), _table(origin, data, "camera"), section="camera")
+        camera.validate()
+    except UsageError as exc:
+        raise UsageError(f"{origin}: {exc}") from None
+    if top.metres_per_pixel is None:
         raise UsageError(
             f"{origin}: metres_per_pixel is not set (give it in the sidecar or an option)"
         )
-    mpp = _number(origin, "metres_per_pixel", data["metres_per_pixel"])
-    _check(f"{origin}: metres_per_pixel", mpp, 1e-4, 10.0)
-    start_t = _table(origin, data, "start")
-    start_keys = {"x_m", "y_m", "heading_rad", "heading_deg"}
-    _no_unknown(origin, "start", start_t, start_keys)
-    if "x_m" not in start_t or "y_m" not in start_t:
+    if place.x_m is None or place.y_m is None:
         raise UsageError(f"{origin}: start.x_m and start.y_m must be set")
-    heading = _number(origin, "start.heading_rad", start_t.get("heading_rad", 0.0))
-    if "heading_deg" in start_t:
-        heading = math.radians(_number(origin, "start.heading_deg", start_t["heading_deg"]))
+    heading = place.heading_rad
+    if place.heading_deg is not None:
+        heading = math.radians(place.heading_deg)
     heading = math.remainder(heading, 2 * math.pi)  # any number of turns, as at most half one
-    start = Pose(
-        _number(origin, "start.x_m", start_t["x_m"]),
-        _number(origin, "start.y_m", start_t["y_m"]),
-        heading,
-    )
-    cam_t = _table(origin, data, "camera")
-    try:
-        camera = set_values(CameraParams(), cam_t, section="camera").validate()
-    except UsageError as exc:
-        raise UsageError(f"{origin}: {exc}") from None
-    height = _number(origin, "obstacle_height_m", data.get("obstacle_height_m", 1.0))
-    _check(f"{origin}: obstacle_height_m", height, 0.01, 100.0)
-    seed = data.get("texture_seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise UsageError(f"{origin}: texture_seed must be a non-negative integer, got {seed!r}")
+    start = Pose(place.x_m, place.y_m, heading)
+    mpp, height, seed = top.metres_per_pixel, top.obstacle_height_m, top.texture_seed
     env = EnvMap(
         name=name,
         occupied=np.ascontiguousarray(occupied, dtype=bool),
@@ -264,23 +253,3 @@ def _table(origin: str, data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise UsageError(f"{origin}: {key} must be a table")
     return value
-
-
-def _no_unknown(origin: str, table: str, data: Mapping[str, Any], known: set[str]) -> None:
-    """Raise UsageError on a key that the table does not know."""
-    unknown = set(data) - known
-    if unknown:
-        raise UsageError(f"{origin}: unknown keys in [{table}]: {sorted(unknown)}")
-
-
-def _number(origin: str, key: str, value: Any) -> float:
-    """Return a finite float or raise UsageError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise UsageError(f"{origin}: {key} must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _check(name: str, value: float, low: float, high: float) -> None:
-    """Raise UsageError unless low <= value <= high."""
-    if not (low <= value <= high):
-        raise UsageError(f"{name} = {value!r} is out of range: must be >= {low} and <= {high}")
