@@ -326,3 +326,28 @@ def test_simulate_takes_set_for_its_parameters(tmp_path: Path) -> None:
 def test_simulate_set_errors(args: list[str], message: str, tmp_path: Path) -> None:
     got = usage_message("simulate", str(MAPS / "room.png"), "-o", str(tmp_path / "o"), *args)
     assert message in got
+
+
+# --- the prewarp of the flow, once module constants -------------------------------------------
+
+
+def test_the_prewarp_parameters_reach_the_pipeline() -> None:
+    """flow.prewarp off gives other results from the second pair on (the first has no prior)."""
+    from tests.conftest import drive_frames
+    from vpcli.core.pipeline import Pipeline
+
+    frames = drive_frames(4)
+
+    def run(overrides: dict[str, object]) -> list[tuple[float, float]]:
+        pipeline = Pipeline(PipelineParams().with_overrides(overrides))
+        out = []
+        for i, frame in enumerate(frames):
+            r = pipeline.step(frame, frame_index=i, timestamp_ns=i * 100_000_000)
+            if r is not None:
+                out.append((r.command.rotation_rad, r.plane_fraction))
+        return out
+
+    on = run({})
+    off = run({"flow.prewarp": False})
+    assert on[0] == off[0] and on[1:] != off[1:]
+    assert run({"flow.prewarp_start_px": 50.0, "flow.prewarp_full_px": 60.0}) == off

@@ -105,6 +105,30 @@ class FlowParams(_Section):
         "(forward–backward check), so the flow costs two estimates a pair; see "
         "[method.md](method.md#finding-the-ground).",
     )
+    prewarp: bool = param(
+        True,
+        "Compute the flow after warping by the previous frame's ground motion where it is large.",
+        doc="Where that motion moves a pixel by more than `prewarp_start_px` (fully from "
+        "`prewarp_full_px`), the second image is warped by it before the flow, and the flow "
+        "is composed back: the large displacements near the robot that the flow misses. Only "
+        'with `ground.select = "ground"` and a ground in the previous frame. Chosen on the '
+        "CamVid frames (IoU of the ground 0.709 → 0.827).",
+    )
+    prewarp_start_px: float = param(
+        1.0,
+        "Below this predicted motion (at the reference width) a pixel is not warped.",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
+    prewarp_full_px: float = param(
+        3.0,
+        "From this predicted motion (at the reference width) a pixel is warped by all of it.",
+        doc="Between the two the warp rises linearly.",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
 
 
 @dataclass(frozen=True)

@@ -58,12 +58,6 @@ MIN_TRUSTED_SHARE = 0.02
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
 
-PREWARP = True
-"""Warp frame b by the previous ground motion before the flow (large displacements)."""
-
-START = 1.0
-FULL = 3.0
-
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
 
@@ -229,9 +223,10 @@ class Pipeline:
         h, w = cur.shape
         tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
         predicted = None
-        if PREWARP and p.ground.select != "largest" and self._prior is not None:
+        if p.flow.prewarp and p.ground.select != "largest" and self._prior is not None:
             scale = self._tolerance_scale(w)
-            predicted = GroundPrediction(self._prior, START * scale, FULL * scale)
+            start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
+            predicted = GroundPrediction(self._prior, start, full)
         seen_b = b if predicted is None else predicted.warp(b)
         flow = self._flow(a, seen_b)
         trusted_px = self._trusted(a, seen_b, flow)
