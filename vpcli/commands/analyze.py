@@ -22,13 +22,6 @@ from vpcli.commands.common import (
     command_errors,
     recorded_command,
 )
-from vpcli.commands.outputs import (
-    RunFolder,
-    lock_folder,
-    prepare_folder,
-    write_params,
-    write_summary,
-)
 from vpcli.commands.table_options import SET_HELP, add_table_options, flag_overrides
 from vpcli.config import (
     SECTIONS,
@@ -39,6 +32,13 @@ from vpcli.config import (
     params_with_assignments,
 )
 from vpcli.errors import InputError, UsageError, VpcliError
+from vpcli.run_folder import (
+    RunFolder,
+    lock_folder,
+    prepare_folder,
+    write_params,
+    write_summary,
+)
 
 if TYPE_CHECKING:
     from vpcli.run import RunSummary, Sink, StopRequest

@@ -21,9 +21,10 @@ import typer
 
 from vpcli.commands.common import command_errors
 from vpcli.commands.export import resolve_mcap, run_inputs
-from vpcli.commands.outputs import write_text_atomic
+from vpcli.csv_text import CsvTable, fixed
 from vpcli.errors import InputError, OutputError, UsageError
-from vpcli.files import refuse_overwriting_inputs
+from vpcli.files import refuse_overwriting_inputs, write_text_atomic
+from vpcli.run_folder import MASKS_NAME
 
 if TYPE_CHECKING:
     import numpy as np
@@ -37,16 +38,11 @@ MASK_SUFFIXES = (".png", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 INDEX_NAME = "index.csv"
 CSV_NAME = "evaluation.csv"
 PLOT_NAME = "iou.png"
-CSV_COLUMNS = (
-    "frame",
-    "timestamp_ns",
-    "iou",
-    "precision",
-    "recall",
-    "plane_fraction",
-    "truth_fraction",
-    "status",
+_SCORES = ("iou", "precision", "recall", "plane_fraction", "truth_fraction")
+CSV_TABLE = CsvTable.of(
+    ("frame", "timestamp_ns", *_SCORES, "status"), dict.fromkeys(_SCORES, fixed(6))
 )
+"""evaluation.csv: one row per scored frame, scores with 6 decimals."""
 MAX_TIME_TOLERANCE_NS = 1_000_000
 """Timestamps match when they differ by at most this (and half the frame interval)."""
 
@@ -287,14 +283,19 @@ def _aspect_differs(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
 
 def evaluation_csv(scores: Sequence[FloorScore]) -> str:
     """Return the per-frame scores as CSV text."""
-    lines = [",".join(CSV_COLUMNS)]
-    for s in scores:
-        status = "no_plane" if s.no_plane else "ok"
-        lines.append(
-            f"{s.frame_index},{s.timestamp_ns},{s.iou:.6f},{s.precision:.6f},{s.recall:.6f},"
-            f"{s.plane_fraction:.6f},{s.truth_fraction:.6f},{status}"
+    return CSV_TABLE.text(
+        (
+            s.frame_index,
+            s.timestamp_ns,
+            s.iou,
+            s.precision,
+            s.recall,
+            s.plane_fraction,
+            s.truth_fraction,
+            "no_plane" if s.no_plane else "ok",
         )
-    return "\n".join(lines) + "\n"
+        for s in scores
+    )
 
 
 def _write_png(path: Path, scores: Sequence[FloorScore], *, title: str) -> None:
@@ -320,7 +321,7 @@ def _indexed_masks(truth: Path) -> list[Path]:
 def _default_truth(analysis: Path, mcap: Path) -> Path:
     """Return ``masks/`` beside the analysis (a simulator run folder), or raise."""
     folder = analysis if analysis.is_dir() else mcap.parent
-    candidate = folder / "masks"
+    candidate = folder / MASKS_NAME
     if candidate.is_dir():
         return candidate
     raise UsageError("give the ground-truth masks with --truth FOLDER")

@@ -17,11 +17,9 @@ from vpcli.commands.common import (
     RrdOption,
     command_errors,
 )
-from vpcli.commands.outputs import lock_folder
 from vpcli.commands.table_options import SET_HELP, add_table_options, flag_overrides
 from vpcli.config import (
     SECTIONS,
-    PipelineParams,
     SimParams,
     TrialParams,
     load_params,
@@ -29,11 +27,25 @@ from vpcli.config import (
     parse_assignment,
 )
 from vpcli.errors import UsageError
-from vpcli.files import inside, part_path, refuse_overwriting_inputs
+from vpcli.run_folder import (
+    CSV_NAME,
+    MASKS_NAME,
+    PARAMS_NAME,
+    PATH_NAME,
+    SIM_RRD_NAME,
+    SIM_SETTINGS_NAME,
+    SUMMARY_NAME,
+    TRAJECTORY_NAME,
+    TRIAL_DIR,
+    TRIALS_NAME,
+    VIDEO_NAME,
+    SimFolder,
+    lock_folder,
+    prepare_folder,
+)
 from vpcli.schema import set_values
 
 if TYPE_CHECKING:
-    from vpcli.sim.session import RecordingSink, Sinks
     from vpcli.sim.trials import TrialResult
 
 # The simulator, the sinks and rich's tables are imported when the command runs, so that
@@ -51,21 +63,6 @@ TABLE = (("sim", SimParams), ("trials", TrialParams))
 PANELS = {"": ROBOT, "sim.motion_error": ERR, "sim.plane_error": ERR, "trials": ERR}
 MAP_SECTIONS = ("camera", "start", "map")
 """Sidecar tables that ``--set`` overrides (over the sidecar, under the named options)."""
-
-
-def _open_rerun(path: Path, name: str, params: PipelineParams) -> RecordingSink:
-    """Open the Rerun sink with the top-down map view in its blueprint."""
-    from vpcli.sinks.rerun_rrd import RerunSink
-
-    return RerunSink(path, recording_name=name, params=params, top_down=True)
-
-
-def simulate_sinks() -> Sinks:
-    """Return the per-frame outputs of ``vpcli simulate``: analyze's CSV and Rerun sinks."""
-    from vpcli.sim.session import Sinks
-    from vpcli.sinks.csv_table import ControlCsvWriter
-
-    return Sinks(control=ControlCsvWriter, recording=_open_rerun)
 
 
 def parse_resolution(text: str | None) -> tuple[int, int] | None:
@@ -223,7 +220,7 @@ def simulate(
     from vpcli.commands.progress import progress_bar, progress_enabled
     from vpcli.sim.loop import sim_pipeline_params
     from vpcli.sim.maps import load_map
-    from vpcli.sim.session import SessionOptions, prepare, run_session
+    from vpcli.sim.session import SessionOptions, run_session
 
     size = parse_resolution(resolution)
     records, pipeline_sets, map_sets = split_assignments(set_ or [])
@@ -275,11 +272,12 @@ def simulate(
             f"the map ({env.width_m:g} m x {env.height_m:g} m)"
         )
     folder = out if out is not None else Path("runs") / f"sim-{map_path.stem}"
-    check_inputs(folder, [map_path, map_path.with_suffix(".toml"), *([config] if config else [])])
+    inputs = [map_path, map_path.with_suffix(".toml"), *([config] if config else [])]
+    SimFolder(folder).check_inputs([p for p in inputs if p.exists()])
     from vpcli.run import stop_on_signals
 
     with lock_folder(folder):
-        prepare(folder, force=force)
+        prepare_folder(SimFolder(folder), force=force)
         with (
             stop_on_signals() as stop,
             progress_bar(
@@ -295,7 +293,6 @@ def simulate(
                 params,
                 folder,
                 options,
-                sinks=simulate_sinks(),
                 advance=advance,
                 stop=lambda: stop.signal_name,
             )
@@ -334,23 +331,6 @@ def split_assignments(
                 f"--set {text}: unknown section [{section}]; known: {', '.join(known)}"
             )
     return records, pipeline, map_sets
-
-
-def check_inputs(folder: Path, inputs: list[Path]) -> None:
-    """Raise UsageError when the outputs (files or folders) of a run hold one of its inputs."""
-    from vpcli.sim.session import OUTPUT_NAMES
-
-    outputs = [folder / n for n in OUTPUT_NAMES]
-    refuse_overwriting_inputs(
-        [("--out", p) for o in outputs for p in (o, part_path(o))],
-        [p for p in inputs if p.exists()],
-    )
-    for path in inputs:
-        for o in outputs:
-            if path.exists() and o.is_dir() and inside(path, o):
-                raise UsageError(
-                    f"--out {folder}: its {o.name}/ holds the input {path}; choose another folder"
-                )
 
 
 def _print_results(results: list[TrialResult], summary: dict[str, Any], folder: Path) -> None:
@@ -398,17 +378,17 @@ def _print_results(results: list[TrialResult], summary: dict[str, Any], folder: 
 
 
 OUTPUT_FILES: tuple[tuple[str, str], ...] = (
-    ("analysis.csv", "control series of trial 0 (the CSV of vpcli analyze)"),
-    ("trajectory.csv", "pose, command and clearance per step of trial 0"),
-    ("path.png", "the paths on the map"),
-    ("camera.mp4", "trial 0's camera video"),
-    ("masks/", "ground-truth floor masks, for vpcli evaluate"),
-    ("simulation.rrd", "Rerun recording of trial 0"),
-    ("trials.csv", "one line per trial"),
-    ("trials/", "the trajectory of every trial"),
-    ("summary.json", "the summary above"),
-    ("simulation.json", "effective map, camera, robot and session settings"),
-    ("params.toml", "effective pipeline parameters (a --config file)"),
+    (CSV_NAME, "control series of trial 0 (the CSV of vpcli analyze)"),
+    (TRAJECTORY_NAME, "pose, command and clearance per step of trial 0"),
+    (PATH_NAME, "the paths on the map"),
+    (VIDEO_NAME, "trial 0's camera video"),
+    (f"{MASKS_NAME}/", "ground-truth floor masks, for vpcli evaluate"),
+    (SIM_RRD_NAME, "Rerun recording of trial 0"),
+    (TRIALS_NAME, "one line per trial"),
+    (f"{TRIAL_DIR}/", "the trajectory of every trial"),
+    (SUMMARY_NAME, "the summary above"),
+    (SIM_SETTINGS_NAME, "effective map, camera, robot and session settings"),
+    (PARAMS_NAME, "effective pipeline parameters (a --config file)"),
 )
 """The files of a simulation run folder, in the order they are listed."""
 
@@ -419,6 +399,6 @@ def output_lines(folder: Path) -> list[str]:
     width = max((len(n) for n, _ in present), default=0)
     lines = [f"results          {folder}/"]
     lines += [f"                 {n:<{width}}  {d}" for n, d in present]
-    if (folder / "simulation.rrd").exists():
-        lines.append(f"open with        rerun {folder / 'simulation.rrd'}")
+    if (folder / SIM_RRD_NAME).exists():
+        lines.append(f"open with        rerun {folder / SIM_RRD_NAME}")
     return lines
