@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +17,12 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.config import CameraParams as CameraParams
+from vpcli.config import MapParams, StartParams
 from vpcli.errors import InputError, UsageError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
+from vpcli.schema import check, param, set_values
 from vpcli.sim.appearance import Appearance
 
 BoolArray = npt.NDArray[np.bool_]
@@ -47,65 +50,16 @@ class MovingBox:
     texture moves with it); the closed loop does not collide with it.
     """
 
-    x_m: float
-    y_m: float
-    heading_rad: float
-    length_m: float = 4.2
-    width_m: float = 1.8
-    height_m: float = 1.5
+    x_m: float = param(MISSING, "Centre x in the world frame.", unit="m")
+    y_m: float = param(MISSING, "Centre y in the world frame.", unit="m")
+    heading_rad: float = param(MISSING, "Heading of its length, CCW from +x.", unit="rad")
+    length_m: float = param(4.2, "Length along the heading.", unit="m", low=0.01, high=100.0)
+    width_m: float = param(1.8, "Width across the heading.", unit="m", low=0.01, high=100.0)
+    height_m: float = param(1.5, "Height.", unit="m", low=0.01, high=100.0)
 
     def validate(self) -> MovingBox:
         """Raise UsageError on an out-of-range size; return self."""
-        _check("moving box length_m", self.length_m, 0.01, 100.0)
-        _check("moving box width_m", self.width_m, 0.01, 100.0)
-        _check("moving box height_m", self.height_m, 0.01, 100.0)
-        return self
-
-
-@dataclass(frozen=True)
-class CameraParams:
-    """A camera on the robot: mounting, intrinsics, resolution and radial distortion.
-
-    ``distortion_k1`` is OpenCV's first radial coefficient: a pixel at normalised
-    undistorted position (x, y), r^2 = x^2 + y^2, appears at (x, y) (1 + k1 r^2), so
-    ``cv2.undistortPoints`` with ``dist = [k1, 0, 0, 0, 0]`` removes it; k1 < 0 is barrel
-    distortion (wide-angle lenses), 0 (the default) a pinhole.
-    """
-
-    height_m: float = 0.4
-    pitch_deg: float = 28.0
-    focal_px: float = 300.0
-    width_px: int = 320
-    height_px: int = 240
-    forward_offset_m: float = 0.0
-    distortion_k1: float = 0.0
-
-    def validate(self) -> CameraParams:
-        """Raise UsageError on an out-of-range value; return self."""
-        _check("camera.height_m", self.height_m, 0.02, 5.0)
-        _check("camera.pitch_deg", self.pitch_deg, -30.0, 89.0)
-        _check("camera.focal_px", self.focal_px, 10.0, 10000.0)
-        _check("camera.width_px", self.width_px, 16, 4096)
-        _check("camera.height_px", self.height_px, 16, 4096)
-        _check("camera.forward_offset_m", self.forward_offset_m, -2.0, 2.0)
-        _check("camera.distortion_k1", self.distortion_k1, -1.0, 1.0)
-        if self.distortion_k1 < 0:
-            # r (1 + k1 r^2) grows only up to r = 1 / sqrt(-3 k1), where it reaches
-            # 2 / (3 sqrt(-3 k1)); beyond it the lens would fold the image back.
-            corner = self.corner_radius()
-            limit = 2.0 / (3.0 * math.sqrt(-3.0 * self.distortion_k1))
-            if corner >= limit:
-                k1_min = -4.0 / (27.0 * corner * corner)
-                raise UsageError(
-                    f"camera.distortion_k1 = {self.distortion_k1!r} folds the image corners "
-                    f"back (focal {self.focal_px:g} px, {self.width_px}x{self.height_px}): "
-                    f"must be > {k1_min:.4f}"
-                )
-        return self
-
-    def corner_radius(self) -> float:
-        """Return the image corner's distance from the principal point over the focal length."""
-        return math.hypot((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0) / self.focal_px
+        return check(self, "moving_box")
 
 
 @dataclass(frozen=True)
@@ -246,51 +200,28 @@ def map_from_mapping(
     data: Mapping[str, Any], *, occupied: BoolArray, name: str, origin: str = "map"
 ) -> EnvMap:
     """Build a map from sidecar data and an occupancy grid; validate it."""
-    known = {"metres_per_pixel", "start", "camera", "obstacle_height_m", "texture_seed"}
-    unknown = set(data) - known
-    if unknown:
-        raise UsageError(f"{origin}: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    if "metres_per_pixel" not in data:
-        raise UsageError(
-            f"{origin}: metres_per_pixel is not set (give it in the sidecar or an option)"
-        )
-    mpp = _number(origin, "metres_per_pixel", data["metres_per_pixel"])
-    _check(f"{origin}: metres_per_pixel", mpp, 1e-4, 10.0)
-    start_t = _table(origin, data, "start")
-    start_keys = {"x_m", "y_m", "heading_rad", "heading_deg"}
-    _no_unknown(origin, "start", start_t, start_keys)
-    if "x_m" not in start_t or "y_m" not in start_t:
-        raise UsageError(f"{origin}: start.x_m and start.y_m must be set")
-    heading = _number(origin, "start.heading_rad", start_t.get("heading_rad", 0.0))
-    if "heading_deg" in start_t:
-        heading = math.radians(_number(origin, "start.heading_deg", start_t["heading_deg"]))
-    heading = math.remainder(heading, 2 * math.pi)  # any number of turns, as at most half one
-    start = Pose(
-        _number(origin, "start.x_m", start_t["x_m"]),
-        _number(origin, "start.y_m", start_t["y_m"]),
-        heading,
-    )
-    cam_t = _table(origin, data, "camera")
-    camera = CameraParams()
-    _no_unknown(origin, "camera", cam_t, set(camera.__dataclass_fields__))
-    for key, value in cam_t.items():
-        current = getattr(camera, key)
-        if isinstance(current, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise UsageError(f"{origin}: camera.{key} must be an integer, got {value!r}")
-            camera = replace(camera, **{key: value})  # type: ignore[arg-type]
-        else:
-            number = _number(origin, f"camera.{key}", value)
-            camera = replace(camera, **{key: number})  # type: ignore[arg-type]
+    own = {k: v for k, v in data.items() if k not in ("start", "camera")}
     try:
+        top = check(set_values(MapParams(), own, section=""), "")
+        place = check(
+            set_values(StartParams(), _table(origin, data, "start"), section="start"), "start"
+        )
+        camera = set_values(CameraParams(), _table(origin, data, "camera"), section="camera")
         camera.validate()
     except UsageError as exc:
         raise UsageError(f"{origin}: {exc}") from None
-    height = _number(origin, "obstacle_height_m", data.get("obstacle_height_m", 1.0))
-    _check(f"{origin}: obstacle_height_m", height, 0.01, 100.0)
-    seed = data.get("texture_seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise UsageError(f"{origin}: texture_seed must be a non-negative integer, got {seed!r}")
+    if top.metres_per_pixel is None:
+        raise UsageError(
+            f"{origin}: metres_per_pixel is not set (give it in the sidecar or an option)"
+        )
+    if place.x_m is None or place.y_m is None:
+        raise UsageError(f"{origin}: start.x_m and start.y_m must be set")
+    heading = place.heading_rad
+    if place.heading_deg is not None:
+        heading = math.radians(place.heading_deg)
+    heading = math.remainder(heading, 2 * math.pi)  # any number of turns, as at most half one
+    start = Pose(place.x_m, place.y_m, heading)
+    mpp, height, seed = top.metres_per_pixel, top.obstacle_height_m, top.texture_seed
     env = EnvMap(
         name=name,
         occupied=np.ascontiguousarray(occupied, dtype=bool),
@@ -317,23 +248,3 @@ def _table(origin: str, data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise UsageError(f"{origin}: {key} must be a table")
     return value
-
-
-def _no_unknown(origin: str, table: str, data: Mapping[str, Any], known: set[str]) -> None:
-    """Raise UsageError on a key that the table does not know."""
-    unknown = set(data) - known
-    if unknown:
-        raise UsageError(f"{origin}: unknown keys in [{table}]: {sorted(unknown)}")
-
-
-def _number(origin: str, key: str, value: Any) -> float:
-    """Return a finite float or raise UsageError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise UsageError(f"{origin}: {key} must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _check(name: str, value: float, low: float, high: float) -> None:
-    """Raise UsageError unless low <= value <= high."""
-    if not (low <= value <= high):
-        raise UsageError(f"{name} = {value!r} is out of range: must be >= {low} and <= {high}")
