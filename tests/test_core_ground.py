@@ -222,10 +222,8 @@ def test_nothing_beyond_the_grounds_vanishing_line_is_ground() -> None:
     on = run(frames, every)[-1]
     off = run(frames, every.with_overrides({"ground.horizon": False}))[-1]
     assert on.status is Status.OK and on.layers is not None and off.layers is not None
-    from vpcli.core.pipeline import VANISHING_LINE_MARGIN
-
     # the cut allows for the error of the line's estimate: a share of the height above it
-    above = slice(0, int(horizon - VANISHING_LINE_MARGIN * 240) - 3)
+    above = slice(0, int(horizon - every.ground.vanishing_line_margin * 240) - 3)
     below = slice(int(horizon) + 40, 240)
     assert (off.layers.dominant_plane[above] > 0).mean() > 0.2
     assert (on.layers.dominant_plane[above] > 0).mean() < 0.05

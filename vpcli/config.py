@@ -328,6 +328,15 @@ class GroundParams(_Section):
         low=-1e3,
         high=1e3,
     )
+    vanishing_line_margin: float = param(
+        0.1,
+        "Rows this share of the height above the ground's vanishing line are not ground.",
+        doc="The vanishing line is the vertex of the ground's vertical flow, extrapolated from "
+        "the near ground; the share allows for its error (up to 11 % of the height on the "
+        "CamVid overlays). 1 or more switches this cut off.",
+        low=0.0,
+        high=10.0,
+    )
     min_parallax_px: float = param(
         1.0,
         "Least planar flow of a telling inlier (at the reference width).",

@@ -58,9 +58,6 @@ MIN_TRUSTED_SHARE = 0.02
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
 
-VANISHING_LINE_MARGIN = 0.1
-"""The vanishing-line cut starts this share of the image height above the line (its error)."""
-
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
 
@@ -441,7 +438,7 @@ class Pipeline:
                 # nor is anything beyond the plane's own horizon line
                 geo = chosen.horizon_row_px
                 if geo is not None and 0.0 <= geo < shape[0]:
-                    top = max(top, geo - VANISHING_LINE_MARGIN * shape[0])
+                    top = max(top, geo - p.ground.vanishing_line_margin * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
         else:
             self._misses += 1
