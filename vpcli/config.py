@@ -585,12 +585,12 @@ def load_params(path: Path | None, base: PipelineParams | None = None) -> Pipeli
         return params
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
-    except FileNotFoundError:
-        raise UsageError(f"config file not found: {path}") from None
+    except FileNotFoundError as exc:
+        raise UsageError(f"config file not found: {path}") from exc
     except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"cannot read config file {path}: {exc}") from None
+        raise UsageError(f"cannot read config file {path}: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"invalid TOML in {path}: {exc}") from None
+        raise UsageError(f"invalid TOML in {path}: {exc}") from exc
     return params_from_mapping(data, base=params, origin=str(path))
 
 
@@ -611,7 +611,7 @@ def params_from_mapping(
     try:
         return params.with_overrides(overrides)
     except UsageError as exc:
-        raise UsageError(f"{origin}: {exc}") from None
+        raise UsageError(f"{origin}: {exc}") from exc
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
@@ -634,7 +634,7 @@ def params_with_assignments(params: PipelineParams, assignments: list[str]) -> P
         try:
             params = params.with_overrides({dotted: value})
         except UsageError as exc:
-            raise UsageError(f"--set {text}: {exc}") from None
+            raise UsageError(f"--set {text}: {exc}") from exc
     return params
 
 

@@ -87,7 +87,7 @@ def _read_index_csv(index: Path) -> TruthIndex:
         with index.open(newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"cannot read {index}: {exc}") from None
+        raise InputError(f"cannot read {index}: {exc}") from exc
     header = set(rows[0]) if rows else set()
     frame_key = next((k for k in ("frame_index", "frame") if k in header), None)
     if "file" not in header or ("timestamp_ns" not in header and frame_key is None):
@@ -103,8 +103,8 @@ def _read_index_csv(index: Path) -> TruthIndex:
                 by_stamp[int(row["timestamp_ns"])] = path
             if frame_key is not None and row.get(frame_key):
                 by_frame[int(row[frame_key])] = path
-        except (TypeError, ValueError):
-            raise InputError(f"{index} line {line}: not an integer frame or timestamp") from None
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{index} line {line}: not an integer frame or timestamp") from exc
     return TruthIndex(by_stamp, by_frame, INDEX_NAME, len(rows))
 
 

@@ -84,7 +84,7 @@ class FolderLock(ClosedOnExit):
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             except OSError as exc:
-                raise OutputError(f"cannot write to {self.folder}: {exc.strerror or exc}") from None
+                raise OutputError(f"cannot write to {self.folder}: {exc.strerror or exc}") from exc
             if not _try_lock(fd):
                 holder = _read_pid(fd)
                 os.close(fd)

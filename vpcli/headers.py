@@ -77,7 +77,7 @@ def read_header(source: Path | Buffer, where: str) -> ImageHeader:
         head = stream.read(30)
         stream.seek(0)
     except OSError as exc:
-        raise UnreadableHeader(f"{where}: cannot read it: {exc.strerror or exc}") from None
+        raise UnreadableHeader(f"{where}: cannot read it: {exc.strerror or exc}") from exc
     if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
         stream.close()
         webp = webp_header(head)
@@ -96,7 +96,7 @@ def read_header(source: Path | Buffer, where: str) -> ImageHeader:
                 args = image.tile[0].args if image.tile else None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError) as exc:
         reason = "not an image file" if isinstance(exc, UnidentifiedImageError) else str(exc)
-        raise UnreadableHeader(f"{where}: cannot read the image header ({reason})") from None
+        raise UnreadableHeader(f"{where}: cannot read the image header ({reason})") from exc
     finally:
         Image.MAX_IMAGE_PIXELS = saved
     bands = 3 if mode in ("P", "PA") else Image.getmodebands(mode)  # palettes decode to colour

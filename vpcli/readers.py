@@ -46,11 +46,11 @@ def read_control_rows(path: Path) -> list[dict[str, Any]]:
                     raise InputError(
                         f"{path}: {CONTROL_TOPIC} message {n} is not a {CONTROL_SCHEMA_NAME} "
                         f"message: {exc}"
-                    ) from None
-    except FileNotFoundError:
-        raise InputError(f"input not found: {path}") from None
+                    ) from exc
+    except FileNotFoundError as exc:
+        raise InputError(f"input not found: {path}") from exc
     except (McapError, ValueError, OSError, EOFError) as exc:
-        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from None
+        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from exc
     if not rows:
         raise InputError(f"{path} has no {CONTROL_TOPIC} messages: is it a vpcli analysis?")
     return rows
@@ -140,10 +140,10 @@ def read_plane_images(path: Path) -> Iterator[tuple[int, ImageU8]]:
                     )
                 count += 1
                 yield message.log_time, np.asarray(plane, np.uint8)
-    except FileNotFoundError:
-        raise InputError(f"input not found: {path}") from None
+    except FileNotFoundError as exc:
+        raise InputError(f"input not found: {path}") from exc
     except (McapError, ValueError, OSError, EOFError, DecodeError) as exc:
-        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from None
+        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from exc
     if count == 0:
         raise InputError(f"{path} has no {PLANE_TOPIC} images: rerun vpcli analyze with --layers")
 
@@ -161,8 +161,8 @@ def read_metadata(path: Path) -> dict[str, str]:
             for record in make_reader(BoundedFile(f)).iter_metadata():  # type: ignore[arg-type]
                 if record.name == METADATA_NAME:
                     return dict(record.metadata)
-    except FileNotFoundError:
-        raise InputError(f"input not found: {path}") from None
+    except FileNotFoundError as exc:
+        raise InputError(f"input not found: {path}") from exc
     except (McapError, ValueError, OSError, EOFError) as exc:
-        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from None
+        raise InputError(f"{path} is not a readable vpcli analysis MCAP: {exc}") from exc
     return {}

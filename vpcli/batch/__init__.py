@@ -83,7 +83,7 @@ def run_batch(
     try:
         options.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"cannot write to {options.out}: {exc.strerror or exc}") from None
+        raise OutputError(f"cannot write to {options.out}: {exc.strerror or exc}") from exc
     skipped: dict[str, RunResult] = {}
     todo: list[Task] = []
     for task in tasks:

@@ -275,7 +275,7 @@ def connect(address: str) -> Any:
     try:
         return client(address, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
-        raise UsageError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        raise UsageError(f"cannot reach the Dask scheduler at {address}: {exc}") from exc
 
 
 def run_dask(

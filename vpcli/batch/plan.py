@@ -167,7 +167,7 @@ def read_list(path: Path) -> list[str]:
         lines = path.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)
-        raise InputError(f"cannot read the input list {path}: {reason}") from None
+        raise InputError(f"cannot read the input list {path}: {reason}") from exc
     return [s.strip() for s in lines if s.strip() and not s.strip().startswith("#")]
 
 

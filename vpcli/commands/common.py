@@ -73,7 +73,7 @@ class GuardedStdout:
         except BrokenPipeError:
             raise
         except (OSError, ValueError) as exc:  # ValueError: I/O on a closed file
-            raise OutputError(f"cannot write to standard output: {_reason(exc)}") from None
+            raise OutputError(f"cannot write to standard output: {_reason(exc)}") from exc
 
     def flush(self) -> None:
         """Flush; raise OutputError when standard output fails."""
@@ -84,7 +84,7 @@ class GuardedStdout:
         except BrokenPipeError:
             raise
         except (OSError, ValueError) as exc:
-            raise OutputError(f"cannot write to standard output: {_reason(exc)}") from None
+            raise OutputError(f"cannot write to standard output: {_reason(exc)}") from exc
 
     def __getattr__(self, name: str) -> Any:
         """Everything else (encoding, isatty, fileno, ...) from the real stream."""

@@ -61,7 +61,7 @@ def _write_png(path: Path, scores: Sequence[FloorScore], *, title: str) -> None:
     try:
         path.write_bytes(data)
     except OSError as exc:
-        raise OutputError.cannot_write(path, exc) from None
+        raise OutputError.cannot_write(path, exc) from exc
 
 
 def _default_truth(analysis: Path, mcap: Path) -> Path:

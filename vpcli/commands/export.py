@@ -70,7 +70,7 @@ def export(
     try:
         text = HEADER + "".join(format_row(r) for r in rows)
     except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"{analysis}: a /vp/control message lacks a field: {exc}") from None
+        raise InputError(f"{analysis}: a /vp/control message lacks a field: {exc}") from exc
     if output is None:
         sys.stdout.write(text)
         sys.stdout.flush()
@@ -109,4 +109,4 @@ def write_stream(path: Path, text: str) -> None:
         with path.open("w", encoding="utf-8") as f:
             f.write(text)
     except OSError as exc:
-        raise OutputError.cannot_write(path, exc) from None
+        raise OutputError.cannot_write(path, exc) from exc

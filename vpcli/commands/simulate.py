@@ -72,8 +72,8 @@ def parse_resolution(text: str | None) -> tuple[int, int] | None:
     parts = text.lower().replace(" ", "").split("x")
     try:
         w, h = (int(p) for p in parts)
-    except ValueError:
-        raise UsageError(f"--resolution must be WIDTHxHEIGHT, e.g. 320x240, got {text!r}") from None
+    except ValueError as exc:
+        raise UsageError(f"--resolution must be WIDTHxHEIGHT, e.g. 320x240, got {text!r}") from exc
     return w, h
 
 
@@ -321,7 +321,7 @@ def split_assignments(
             try:
                 records[section] = set_values(records[section], {key: value}, section=section)
             except UsageError as exc:
-                raise UsageError(f"--set {text}: {exc}") from None
+                raise UsageError(f"--set {text}: {exc}") from exc
         elif section in MAP_SECTIONS:
             map_sets[key if section == "map" else dotted] = value  # [map]: the top level
         elif section in dict(SECTIONS):

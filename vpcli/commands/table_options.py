@@ -136,8 +136,8 @@ def _split(text: str, p: Param) -> list[Any]:
     parts = text.replace(" ", "").split(",")
     try:
         values = [item(v) for v in parts]
-    except ValueError:
-        raise UsageError(f"{wanted}, got {text!r}") from None
+    except ValueError as exc:
+        raise UsageError(f"{wanted}, got {text!r}") from exc
     if p.kind.length is not None and len(values) != p.kind.length:
         raise UsageError(f"{wanted}, got {text!r}")
     return values

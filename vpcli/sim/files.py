@@ -46,7 +46,7 @@ def write_image(path: Path, image: np.ndarray) -> None:
     try:
         ok = cv2.imwrite(str(path), image)
     except cv2.error as exc:
-        raise OutputError(f"cannot write {path}: {exc}") from None
+        raise OutputError(f"cannot write {path}: {exc}") from exc
     if not ok:
         raise OutputError(f"cannot write {path}")
 
@@ -72,7 +72,7 @@ class VideoWriter(PartFileWriter):
         try:
             self._container = av.open(str(part_path(self.path)), mode="w", format="mp4")
         except (OSError, av.FFmpegError) as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
         return self
 
     def write(self, image: ImageU8, frame_index: int) -> None:
@@ -97,7 +97,7 @@ class VideoWriter(PartFileWriter):
             for packet in self._stream.encode(frame):
                 self._container.mux(packet)
         except av.FFmpegError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
         self.frames += 1
 
     def _complete(self) -> bool:
@@ -127,7 +127,7 @@ class MaskWriter(ClosedOnExit):
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise OutputError.cannot_write(self.folder, exc) from None
+            raise OutputError.cannot_write(self.folder, exc) from exc
         return self
 
     def write(self, mask: ImageU8, frame_index: int, timestamp_ns: int) -> None:

@@ -180,9 +180,9 @@ def load_map(
         try:
             data = tomllib.loads(side.read_text(encoding="utf-8-sig"))
         except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read map sidecar {side}: {exc}") from None
+            raise InputError(f"cannot read map sidecar {side}: {exc}") from exc
         except tomllib.TOMLDecodeError as exc:
-            raise UsageError(f"invalid TOML in map sidecar {side}: {exc}") from None
+            raise UsageError(f"invalid TOML in map sidecar {side}: {exc}") from exc
     elif sidecar is not None:
         raise InputError(f"map sidecar not found: {side}")
     for dotted, value in (overrides or {}).items():
@@ -209,7 +209,7 @@ def map_from_mapping(
         camera = set_values(CameraParams(), _table(origin, data, "camera"), section="camera")
         camera.validate()
     except UsageError as exc:
-        raise UsageError(f"{origin}: {exc}") from None
+        raise UsageError(f"{origin}: {exc}") from exc
     if top.metres_per_pixel is None:
         raise UsageError(
             f"{origin}: metres_per_pixel is not set (give it in the sidecar or an option)"

@@ -56,7 +56,7 @@ class ControlCsvWriter(PartFileWriter):
             self._file = part_path(self.path).open("w", encoding="utf-8", newline="")
             self._rows = CsvRowWriter(self._file)
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         return self
 
     def write(self, result: FrameResult) -> None:
@@ -66,7 +66,7 @@ class ControlCsvWriter(PartFileWriter):
             self._rows.write_row(control_row(result))
             self._file.flush()
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         self.rows += 1
 
     def _complete(self) -> bool:

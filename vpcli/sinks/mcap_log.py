@@ -173,7 +173,7 @@ class McapSink(McapSinkBase):
                 w.add_metadata(METADATA_NAME, dict(self.metadata))
             self._writer = w
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         return self
 
     def _register_protobuf(self, w: Any) -> None:
@@ -218,9 +218,9 @@ class McapSink(McapSinkBase):
                 for name, topic in FIELD_TOPICS.items():
                     self._add(topic, t, self._annotations(t, segments[name], FIELD_COLORS[name]))
         except ValueError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         self._seq += 1
 
     def _add(self, topic: str, t: int, data: bytes) -> None:

@@ -139,7 +139,7 @@ class RerunSink(ClosedOnExit):
             self._log_static()
         except Exception as exc:
             self._abandon()
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
 
     def __enter__(self) -> RerunSink:
         """Return the open sink."""
@@ -208,7 +208,7 @@ class RerunSink(ClosedOnExit):
             self._log_force(result, layers)
             self._log_scalars(result)
         except Exception as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
         self._written += 1
 
     def close(self) -> None:
@@ -225,7 +225,7 @@ class RerunSink(ClosedOnExit):
                 self._rec.disconnect()  # closes the file sink: writes the footer
             publish(self.path)
         except Exception as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
 
     def _send_blueprint(self, image_size: tuple[int, int] | None) -> None:
         """Send the blueprint (once), active and default."""

@@ -170,7 +170,7 @@ class Ros2McapSink(McapSinkBase):
             w.add_metadata(METADATA_NAME, meta)
             self._writer = w
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         return self
 
     def write(self, result: FrameResult) -> None:
@@ -203,9 +203,9 @@ class Ros2McapSink(McapSinkBase):
                         FIELD_TOPICS[name], t, annotations_message(t, points, FIELD_COLORS[name])
                     )
         except ValueError as exc:
-            raise OutputError(f"cannot write {self.path}: {exc}") from None
+            raise OutputError(f"cannot write {self.path}: {exc}") from exc
         except OSError as exc:
-            raise OutputError.cannot_write(self.path, exc) from None
+            raise OutputError.cannot_write(self.path, exc) from exc
         self._seq += 1
 
     def _put(self, topic: str, t: int, message: dict[str, Any]) -> None:

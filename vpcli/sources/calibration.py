@@ -116,8 +116,8 @@ def parse_camera_option(text: str) -> Calibration:
         raise UsageError(usage)
     try:
         fx, fy, cx, cy = (float(p) for p in parts)
-    except ValueError:
-        raise UsageError(usage) from None
+    except ValueError as exc:
+        raise UsageError(usage) from exc
     return Calibration(fx, fy, cx, cy, None, None, source="option", origin="--camera")
 
 
@@ -130,10 +130,10 @@ def load_calibration_file(path: Path) -> Calibration:
         )
     try:
         text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"calibration file not found: {path}") from None
+    except FileNotFoundError as exc:
+        raise UsageError(f"calibration file not found: {path}") from exc
     except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"cannot read calibration file {path}: {exc}") from None
+        raise UsageError(f"cannot read calibration file {path}: {exc}") from exc
     where = f"calibration file {path}"
     if suffix in YAML_SUFFIXES:
         return _from_ros_yaml(_parse(text, where, "YAML"), where)
@@ -162,7 +162,7 @@ def _parse(text: str, where: str, fmt: str) -> Any:
     try:
         return loads(text)
     except errors as exc:
-        raise UsageError(f"{where} is not valid {fmt}: {exc}") from None
+        raise UsageError(f"{where} is not valid {fmt}: {exc}") from exc
 
 
 def _number(value: Any, name: str, where: str) -> float:

@@ -204,12 +204,12 @@ def compressed_to_gray(
         check_image(data, where, limits)
     except UnreadableHeader as exc:
         reason = str(exc).removeprefix(f"{where}: ")
-        raise DecodeError(f"{where}: cannot decode the compressed image: {reason}") from None
+        raise DecodeError(f"{where}: cannot decode the compressed image: {reason}") from exc
     buf = np.frombuffer(data, np.uint8)
     try:
         decoded = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
     except cv2.error as exc:
-        raise DecodeError(f"{where}: cannot decode the compressed image: {exc}") from None
+        raise DecodeError(f"{where}: cannot decode the compressed image: {exc}") from exc
     if decoded is None or decoded.size == 0:
         raise DecodeError(f"{where}: cannot decode the compressed image ({fmt or 'no format'})")
     if decoded.dtype == np.uint16:

@@ -214,7 +214,7 @@ class ImageFolderSource(ClosedOnExit):
         try:
             data = np.fromfile(file, dtype=np.uint8)
         except OSError as exc:
-            raise DecodeError(f"cannot read {file}: {exc}") from None
+            raise DecodeError(f"cannot read {file}: {exc}") from exc
         if data.size == 0:
             raise DecodeError(f"{file} is empty")
         check_image(data, str(file), self.limits)

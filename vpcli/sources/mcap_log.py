@@ -173,7 +173,7 @@ def _open_mcap(path: Path, stack: ExitStack) -> IO[bytes]:
     try:
         f = stack.enter_context(path.open("rb"))
     except OSError as exc:
-        raise InputError(f"cannot open {path}: {exc.strerror or exc}") from None
+        raise InputError(f"cannot open {path}: {exc.strerror or exc}") from exc
     magic = f.read(8)
     f.seek(0)
     if magic != b"\x89MCAP0\r\n":
@@ -297,8 +297,8 @@ def _scan(path: Path, f: IO[bytes]) -> LogInfo:
                     channels[record.id] = record
                 elif isinstance(record, Header):
                     header = record
-        except MemoryError:
-            raise InputError(_out_of_memory(path)) from None
+        except MemoryError as exc:
+            raise InputError(_out_of_memory(path)) from exc
         except _READ_ERRORS as exc:
             damaged = _damage_text(exc)
     topics = []
@@ -536,7 +536,7 @@ def _json_fields(msg: Any, compressed: bool) -> ImageFields:
             encoding=str(msg["encoding"]),
         )
     except (KeyError, TypeError, ValueError, AttributeError, binascii.Error) as exc:
-        raise DecodeError(f"JSON image message lacks a valid field: {exc}") from None
+        raise DecodeError(f"JSON image message lacks a valid field: {exc}") from exc
 
 
 _FIELDS = {
@@ -566,7 +566,7 @@ def _make_decoder(kind: ImageKind, schema: Schema | None, where: str) -> Callabl
             decoder = ProtobufFactory().decoder_for("protobuf", schema)
     except Exception as exc:  # schema parsers raise many kinds of errors
         name = schema.name if schema else "no schema"
-        raise InputError(f"{where}: cannot parse the {name} schema: {exc}") from None
+        raise InputError(f"{where}: cannot parse the {name} schema: {exc}") from exc
     if decoder is None:
         raise InputError(f"{where}: no decoder for this channel")
     return decoder
@@ -795,11 +795,11 @@ class McapSource(ClosedOnExit):
                 count += 1
                 last_ns = message.log_time
                 yield _Item(message.log_time, file_index, position, channel, schema, message)
-        except MemoryError:
-            raise InputError(_out_of_memory(path)) from None
+        except MemoryError as exc:
+            raise InputError(_out_of_memory(path)) from exc
         except _READ_ERRORS as exc:
             if self.options.strict:
-                raise DecodeError(f"{path}: {_damage_text(exc)}") from None
+                raise DecodeError(f"{path}: {_damage_text(exc)}") from exc
             self._damaged(path, info, _damage_text(exc), count, last_ns)
             return
         if info.damaged:
@@ -841,11 +841,11 @@ class McapSource(ClosedOnExit):
         try:
             msg = decoder(item.message.data)
         except Exception as exc:  # cdr, protobuf and json decoders raise many kinds
-            raise DecodeError(f"{where}: cannot decode: {type(exc).__name__}: {exc}") from None
+            raise DecodeError(f"{where}: cannot decode: {type(exc).__name__}: {exc}") from exc
         try:
             return _FIELDS[kind.family](msg, kind.compressed)
         except AttributeError as exc:
-            raise DecodeError(f"{where}: message lacks a field: {exc}") from None
+            raise DecodeError(f"{where}: message lacks a field: {exc}") from exc
 
     def _image(self, fields: ImageFields, scale16: Scale16, where: str) -> Any:
         """Decode the image of one message to gray."""

@@ -110,10 +110,10 @@ def read_time_table(path: Path) -> TimeTable:
     """Read a table of capture times; raise InputError naming the line of any bad row."""
     try:
         text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"timestamps file not found: {path}") from None
+    except FileNotFoundError as exc:
+        raise InputError(f"timestamps file not found: {path}") from exc
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the timestamps file {path}: {exc}") from None
+        raise InputError(f"cannot read the timestamps file {path}: {exc}") from exc
     rows: list[tuple[int, list[str]]] = []
     header: list[str] | None = None
     for number, line in enumerate(text.splitlines(), start=1):

@@ -84,7 +84,7 @@ def open_container(path: Path) -> Any:
             f"{path} is not a video FFmpeg can read ({reason}); "
             "if it was cut short, only files with the index at the front (faststart) "
             "can be read up to the cut"
-        ) from None
+        ) from exc
 
 
 def describe_video(path: Path) -> dict[str, Any]:
@@ -273,7 +273,7 @@ class VideoSource(ClosedOnExit):
                     raise InputError(
                         f"{self.path}: more than {MAX_CONSECUTIVE_ERRORS} undecodable packets "
                         f"in a row; the file is damaged or not a video (last: {reason})"
-                    ) from None
+                    ) from exc
                 continue
             consecutive = 0
             for vframe in frames:
@@ -406,7 +406,7 @@ class VideoSource(ClosedOnExit):
             except (av.FFmpegError, ValueError, OSError) as exc:
                 reason = getattr(exc, "strerror", None) or str(exc)
                 if self.strict:
-                    raise DecodeError(f"{self.path}: cannot read past {last}: {reason}") from None
+                    raise DecodeError(f"{self.path}: cannot read past {last}: {reason}") from exc
                 self.stats.warnings.append(
                     f"{self.path.name}: the file ends in damaged data after {last} ({reason}); "
                     "analysed up to there"
