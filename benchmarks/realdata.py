@@ -39,6 +39,7 @@ from vpcli.sources import SourceOptions, open_source
 
 ROOT = Path(__file__).resolve().parent.parent
 REALDATA = ROOT.parent / "shared" / "realdata"
+"""The real clips and logs beside the project; the benchmarks' one definition of it."""
 PAPER_TOML = ROOT / "docs" / "paper.toml"
 
 DASHCAM_LANE_PX = np.array([(330, 520), (700, 520), (560, 380), (440, 380)], np.int32)

@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import numpy.typing as npt
+from realdata import REALDATA  # the one definition of ../shared/realdata for benchmarks
 
 from vpcli.config import PipelineParams
 from vpcli.core import FrameResult, Pipeline
@@ -31,7 +32,7 @@ from vpcli.sinks.display import encode_jpeg
 from vpcli.sinks.rerun_rrd import RerunSink, plane_png
 
 FRAME_NS = 33_333_333
-DASHCAM = Path(__file__).resolve().parents[1] / "../shared/realdata/dashcam/solidWhiteRight.mp4"
+DASHCAM = REALDATA / "dashcam" / "solidWhiteRight.mp4"
 QUALITIES = (40, 45, 50, 55, 60, 75)
 
 Gray = npt.NDArray[np.uint8]

@@ -14,6 +14,11 @@ from tests.synthetic import texture
 
 os.environ.setdefault("TERMINAL_WIDTH", "200")
 
+ROOT = Path(__file__).resolve().parents[1]
+"""The project's root folder (tests never depend on the working folder)."""
+REALDATA = ROOT.parent / "shared" / "realdata"
+"""The real clips and logs, ``../shared/realdata`` beside the project (tests skip without)."""
+
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     """``--slow``: the fuzz tests run randomised and much longer (run it before a release)."""
@@ -29,6 +34,17 @@ def pytest_configure(config: pytest.Config) -> None:
     """Tell the fuzz tests, which read it at import, whether ``--slow`` was given."""
     if config.getoption("--slow"):
         os.environ["VPCLI_FUZZ_SLOW"] = "1"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Skip the tests marked ``realdata`` when ``../shared/realdata`` is absent."""
+    del config
+    if REALDATA.is_dir():
+        return
+    skip = pytest.mark.skip(reason=f"no real data at {REALDATA}")
+    for item in items:
+        if "realdata" in item.keywords:
+            item.add_marker(skip)
 
 
 os.environ.setdefault("TYPER_USE_RICH", "0")

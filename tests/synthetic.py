@@ -6,8 +6,6 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-REALDATA = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
-
 
 def texture(height: int, width: int, *, seed: int = 0, blur_px: float = 1.5) -> np.ndarray:
     """Return a band-limited random texture, uint8, full contrast."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.synthetic import REALDATA
+from tests.conftest import REALDATA
 
 ROOT = Path(__file__).resolve().parents[1]
 

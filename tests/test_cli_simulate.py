@@ -90,11 +90,20 @@ def test_one_run_writes_every_output(room: Path, tmp_path: Path) -> None:
     with (out / "analysis.csv").open() as f:
         control = list(csv.DictReader(f))
     assert len(control) == 9 and control[0]["frame"] == "1"
+    # the summary of the one trial is the trajectory's: its collision, distance, clearance
     summary = json.loads((out / "summary.json").read_text())
     assert summary["trials"] == 1
-    assert summary["collision_free_rate"] in (0.0, 1.0)
-    for key in ("mean_distance_m", "min_clearance_m", "mean_speed_m_s"):
-        assert isinstance(summary[key], float)
+    collided = rows[-1]["collided"] == "1"
+    assert [r["collided"] for r in rows[:-1]] == ["0"] * 9  # a collision ends the run
+    assert summary["collision_free"] == (0 if collided else 1)
+    assert summary["collision_free_rate"] == (0.0 if collided else 1.0)
+    xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])
+    distance_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    assert distance_m > 0.1  # the robot drove (10 steps at up to 0.05 m)
+    assert summary["mean_distance_m"] == pytest.approx(distance_m, abs=1e-4)
+    assert summary["mean_speed_m_s"] == pytest.approx(distance_m / 0.9, abs=1e-3)
+    clearance_m = min(float(r["clearance_m"]) for r in rows)
+    assert summary["min_clearance_m"] == pytest.approx(clearance_m, abs=1e-4)
     path = cv2.imread(str(out / "path.png"))
     assert path is not None and path.ndim == 3
 

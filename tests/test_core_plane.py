@@ -67,9 +67,26 @@ def test_relative_tolerance_grows_with_flow_magnitude() -> None:
     assert relative.min() == 255
 
 
-def test_nan_flow_is_obstacle_and_too_few_points_give_no_fit() -> None:
-    flow = np.full((H, W, 2), np.nan, np.float32)
+@pytest.mark.parametrize("tolerance_rel", [0.0, 0.1])
+def test_nan_flow_is_obstacle_and_too_few_points_give_no_fit(tolerance_rel: float) -> None:
+    """Pixels without a flow measurement are never plane, even where the plane is still."""
+    still = np.zeros((H, W), np.float32)  # the planar motion is zero everywhere
+    flow = np.zeros((H, W, 2), np.float32)  # ... and so is the flow, except:
+    flow[10:40, 20:60] = np.nan
+    flow[50:60, 0:30, 0] = np.nan  # one component missing
+    flow[70:80, 100:150] = np.inf
+    plane = dominant_plane(
+        flow, still, still, tolerance_px=0.5, tolerance_rel=tolerance_rel, clean_px=0
+    )
+    measured = np.isfinite(flow).all(axis=2)
+    assert (plane[~measured] == 0).all()
+    assert (plane[measured] == 255).all()
+    # the fit samples only measured pixels; with none, there is no fit
     src, dst = sample_correspondences(flow, step_px=8)
+    grid = measured[4::8, 4::8]
+    assert len(src) == int(grid.sum()) and np.isfinite(dst).all()
+    nothing = np.full((H, W, 2), np.nan, np.float32)
+    src, dst = sample_correspondences(nothing, step_px=8)
     assert len(src) == 0
     assert fit_planar_motion(src, dst, PlaneParams(), threshold_px=1.0) is None
 

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import ROOT
 from vpcli.cli import app
 from vpcli.core.metrics import floor_scores, score_frame, summarise_scores
 
+ROOM_MAP = ROOT / "sample_data" / "maps" / "room.png"
 runner = CliRunner()
 
 
@@ -70,7 +72,7 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     sim = root / "run"
     result = runner.invoke(
         app,
-        ["simulate", "sample_data/maps/room.png", "--steps", "12", "--out", str(sim), "--no-rrd"],
+        ["simulate", str(ROOM_MAP), "--steps", "12", "--out", str(sim), "--no-rrd"],
     )
     assert result.exit_code == 0, result.output
     result = runner.invoke(

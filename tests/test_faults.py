@@ -249,8 +249,7 @@ def test_out_of_range_options(
 ) -> None:
     source = image_folder if "--fps" in args else drive_video
     result = invoke("analyze", str(source), "-o", str(tmp_path / "o"), *args)
-    code = 1 if fragment == "does not fit" else 2
-    assert_one_line_error(result, code if code == 2 else result.exit_code, fragment)
+    assert_one_line_error(result, 2, fragment)  # every bad option value is a usage error
 
 
 @pytest.mark.parametrize(

@@ -228,7 +228,13 @@ def cli_inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[str]]
     return {
         "analyze": [str(frames), "-o", str(root / "out"), "--force", "-q"],
         "batch": [str(frames), "-o", str(root / "batch"), "--force", "-q", "--jobs", "1"],
-        "simulate": ["sample_data/maps/room.png", "-o", str(root / "sim"), "--force", "-q"],
+        "simulate": [
+            str(ROOT / "sample_data" / "maps" / "room.png"),
+            "-o",
+            str(root / "sim"),
+            "--force",
+            "-q",
+        ],
         "evaluate": [str(analysed), "--truth", str(truth), "--json"],
         "export": [str(analysed)],
         "info": [str(frames)],

@@ -9,9 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from tests import mcap_fixtures as fx
+from tests.conftest import REALDATA
 from vpcli.cli import app
 
-REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 ROSBAGS = sorted((REALDATA / "rosbag2_mcap").glob("*.mcap"))
 DASHCAM = REALDATA / "dashcam" / "solidWhiteRight.mp4"
 

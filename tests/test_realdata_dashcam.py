@@ -10,7 +10,7 @@ import av
 import pytest
 from typer.testing import CliRunner
 
-from tests.synthetic import REALDATA
+from tests.conftest import REALDATA
 from vpcli.cli import app
 
 CLIP = REALDATA / "dashcam" / "solidWhiteRight.mp4"

@@ -266,18 +266,21 @@ def test_top_down_and_extra_entities(tmp_path: Path, results: list[FrameResult])
     assert sorted(frames) == [r.frame_index for r in results[:2]]
 
 
-def test_field_arrow_scale_follows_grid_step(tmp_path: Path, results: list[FrameResult]) -> None:
-    """The field arrows are drawn at grid_step_px / FIELD_ARROW_UNITS_PER_STEP per unit."""
-    from vpcli.sinks.display import FIELD_ARROW_UNITS_PER_STEP
-
-    params = dataclasses.replace(PipelineParams(), field=FieldParams(grid_step_px=24))
-    path = write(tmp_path / "s.rrd", results[:1], params=params)
-    batches = temporal_chunks(path)["/" + rerun_rrd.ENTITY_GRADIENT]
-    (logged,) = column(batches, "Arrows2D:vectors")
+@pytest.mark.parametrize(("grid_step_px", "drawn_px"), [(24, [24.0, -12.0]), (16, [16.0, -8.0])])
+def test_field_arrow_scale_follows_grid_step(
+    tmp_path: Path, results: list[FrameResult], grid_step_px: int, drawn_px: list[float]
+) -> None:
+    """A field vector of 8 units is drawn one grid step long, whatever the grid's step."""
     layers = results[0].layers
     assert layers is not None
-    expected = layers.gradient * (24 / FIELD_ARROW_UNITS_PER_STEP)
-    np.testing.assert_allclose(np.array(logged), expected, atol=rerun_rrd.ARROW_QUANTUM_PX)
+    gradient = np.tile(np.array([8.0, -4.0], np.float32), (len(layers.gradient), 1))
+    result = dataclasses.replace(results[0], layers=dataclasses.replace(layers, gradient=gradient))
+    params = dataclasses.replace(PipelineParams(), field=FieldParams(grid_step_px=grid_step_px))
+    path = write(tmp_path / "s.rrd", [result], params=params)
+    batches = temporal_chunks(path)["/" + rerun_rrd.ENTITY_GRADIENT]
+    (logged,) = column(batches, "Arrows2D:vectors")
+    assert len(logged) > 0
+    np.testing.assert_array_equal(np.array(logged), np.tile(drawn_px, (len(logged), 1)))
 
 
 def test_force_arrow_stays_inside_the_image(tmp_path: Path, results: list[FrameResult]) -> None:

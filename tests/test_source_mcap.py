@@ -13,6 +13,7 @@ from mcap.writer import CompressionType
 from typer.testing import CliRunner
 
 from tests import mcap_fixtures as fx
+from tests.conftest import REALDATA
 from vpcli.cli import app
 from vpcli.config import PipelineParams
 from vpcli.core import FrameResult, Pipeline
@@ -22,7 +23,6 @@ from vpcli.sources.base import Frame
 from vpcli.sources.image_messages import Scale16, compressed_to_gray, raw_to_gray
 from vpcli.sources.mcap_log import McapSource, inspect_log
 
-REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 ROSBAGS = sorted((REALDATA / "rosbag2_mcap").glob("*.mcap"))
 DASHCAM = REALDATA / "dashcam" / "solidWhiteRight.mp4"
 T0 = 1_700_000_000_000_000_000

@@ -10,13 +10,12 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from tests.conftest import drive_frames
+from tests.conftest import REALDATA, drive_frames
 from vpcli.cli import app
 from vpcli.errors import InputError
 from vpcli.sources.timestamps import read_time_table
 
 runner = CliRunner()
-REALDATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "realdata"
 OPENBOT = REALDATA / "openbot_track"
 
 KITTI_TIMES = [

@@ -9,6 +9,7 @@ import typer
 
 from vpcli import __version__
 from vpcli.commands import analyze, batch, evaluate, export, info, simulate
+from vpcli.commands.common import configure_logging, debug_enabled
 from vpcli.commands.terminal import VpcliCommand, VpcliGroup
 
 app = typer.Typer(
@@ -35,14 +36,21 @@ def root(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
     ] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="Log what vpcli does on stderr (info level).")
+    ] = False,
     debug: Annotated[
-        bool, typer.Option("--debug", help="Show tracebacks instead of one-line errors.")
+        bool,
+        typer.Option(
+            "--debug", help="Show tracebacks instead of one-line errors; log at debug level."
+        ),
     ] = False,
 ) -> None:
     """Robot navigation by visual potential, offline."""
     del version  # handled eagerly by its callback
     if debug:
         os.environ["VPCLI_DEBUG"] = "1"
+    configure_logging(verbose=verbose, debug=debug or debug_enabled())
 
 
 COMMANDS = (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import signal
 import time
@@ -17,6 +18,8 @@ from vpcli.core.pipeline import Pipeline
 from vpcli.core.records import FrameResult, Reason, Status
 from vpcli.errors import Interrupted, VpcliError
 from vpcli.sources.base import Frame, SourceStats
+
+log = logging.getLogger(__name__)
 
 
 class Sink(Protocol):
@@ -160,12 +163,23 @@ def run_analysis(
                     summary.first_timestamp_ns = frame.timestamp_ns
                 if last_shape is not None and frame.image.shape != last_shape:
                     summary.restarts += 1
+                    log.info("frame %d: the frame size changed; the pipeline restarts", frame.index)
                 last_shape = frame.image.shape
                 result = pipeline.step(
                     frame.image, frame_index=frame.index, timestamp_ns=frame.timestamp_ns
                 )
                 summary.last_timestamp_ns = frame.timestamp_ns
                 if result is not None:
+                    log.debug(
+                        "frame %d at %d ns: %s %s, plane %.3f, T %.4f m, R %.4f rad",
+                        result.frame_index,
+                        result.timestamp_ns,
+                        result.status.value,
+                        result.reason.value,
+                        result.plane_fraction,
+                        result.command.translation_m,
+                        result.command.rotation_rad,
+                    )
                     for sink in sinks:
                         sink.write(result)
                     summary.frames_analysed += 1
@@ -214,4 +228,14 @@ def run_analysis(
     summary.elapsed_s = time.perf_counter() - started
     if summary.elapsed_s > 0 and math.isfinite(summary.elapsed_s):
         summary.frames_per_s = summary.frames_read / summary.elapsed_s
+    log.info(
+        "read %d frames, analysed %d (%d without plane, %d without motion) in %.2f s",
+        summary.frames_read,
+        summary.frames_analysed,
+        summary.frames_no_plane,
+        summary.frames_no_motion,
+        summary.elapsed_s,
+    )
+    if summary.stopped_early:
+        log.info("stopped early: %s", summary.stop_reason)
     return summary, error

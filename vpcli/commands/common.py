@@ -1,4 +1,4 @@
-"""What every command shares: turning errors into one line and an exit code, the console."""
+"""What every command shares: errors as one line and an exit code, logging on stderr."""
 
 from __future__ import annotations
 
@@ -16,13 +16,44 @@ from vpcli.errors import OutputError, VpcliError
 P = ParamSpec("P")
 R = TypeVar("R")
 
-EXIT_OK = 0
 EXIT_FAILED = 1
-EXIT_USAGE = 2
 EXIT_SIGINT = 130
-EXIT_SIGTERM = 143
 
 log = logging.getLogger("vpcli")
+
+LOG_LEVELS = {"quiet": logging.WARNING, "verbose": logging.INFO, "debug": logging.DEBUG}
+"""The level of the ``vpcli`` logger: by default, with ``-v/--verbose``, with ``--debug``."""
+
+
+class StderrHandler(logging.Handler):
+    """Writes each record as one line ``vpcli: <level>: <message>`` on the current stderr.
+
+    The stream is looked up at every record, not kept: a test runner (or a user) may replace
+    ``sys.stderr`` between commands. Debug lines also name the module that logged them.
+    """
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Print the record on stderr."""
+        try:
+            where = f"[{record.name}] " if record.levelno < logging.INFO else ""
+            print(
+                f"vpcli: {record.levelname.lower()}: {where}{record.getMessage()}", file=sys.stderr
+            )
+        except Exception:
+            self.handleError(record)
+
+
+STDERR_HANDLER = StderrHandler()
+"""The one handler the command line installs on the ``vpcli`` logger (library code has none)."""
+
+
+def configure_logging(*, verbose: bool, debug: bool) -> None:
+    """Set the ``vpcli`` logger's level (warning, info with verbose, debug) and its handler."""
+    logger = logging.getLogger("vpcli")
+    logger.setLevel(LOG_LEVELS["debug" if debug else "verbose" if verbose else "quiet"])
+    if STDERR_HANDLER not in logger.handlers:
+        logger.addHandler(STDERR_HANDLER)
+
 
 OUTPUTS_PANEL = "Outputs"
 

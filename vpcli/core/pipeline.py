@@ -244,7 +244,6 @@ class Pipeline:
                 frame_index,
                 timestamp_ns,
                 cur,
-                flow,
                 None,
                 np.zeros((h, w), np.uint8),
                 0.0,
@@ -288,7 +287,6 @@ class Pipeline:
                 frame_index,
                 timestamp_ns,
                 cur,
-                flow,
                 fit,
                 plane,
                 fraction,
@@ -312,7 +310,7 @@ class Pipeline:
                 attractive_weight=p.field.attractive_weight,
             )
             status, command = Status.OK, motion_command(*force, p.control)
-        layers = self._layers(cur, flow, plane, ux, uy, grad) if self.layers else None
+        layers = self._layers(cur, plane, ux, uy, grad) if self.layers else None
         normal, pitch = self._ground_normal(fit, (h, w))
         return FrameResult(
             frame_index=frame_index,
@@ -326,7 +324,6 @@ class Pipeline:
             ground_normal=normal,
             camera_pitch_rad=pitch,
             reason=reason,
-            scale=w / self._input_width(),
         )
 
     def _camera_matrix(self, shape: tuple[int, int]) -> np.ndarray | None:
@@ -347,13 +344,6 @@ class Pipeline:
             return None, None
         n = res.normal
         return (float(n[0]), float(n[1]), float(n[2])), float(res.pitch_rad)
-
-    def _input_width(self) -> int:
-        """Return the width of the input frames after the region of interest."""
-        roi = self.params.frames.roi_px
-        if roi is not None:
-            return roi[2]
-        return self._input_shape[1] if self._input_shape is not None else 1
 
     def _tolerance_scale(self, width_px: int) -> float:
         """Return the factor of the absolute tolerance: processed width / reference width."""
@@ -444,7 +434,6 @@ class Pipeline:
         frame_index: int,
         timestamp_ns: int,
         cur: ImageU8,
-        flow: FloatArray,
         fit: PlaneFit | None,
         plane: ImageU8,
         fraction: float,
@@ -459,7 +448,7 @@ class Pipeline:
         if self.layers:
             zeros = np.zeros(cur.shape, np.float32)
             layers = self._layers(
-                cur, flow, plane, zeros if ux is None else ux, zeros if uy is None else uy, None
+                cur, plane, zeros if ux is None else ux, zeros if uy is None else uy, None
             )
         return FrameResult(
             frame_index=frame_index,
@@ -470,14 +459,12 @@ class Pipeline:
             planar_flow_px=planar_px,
             fit=fit,
             layers=layers,
-            scale=cur.shape[1] / self._input_width(),
             reason=reason,
         )
 
     def _layers(
         self,
         cur: ImageU8,
-        flow: FloatArray,
         plane: ImageU8,
         ux: FloatArray,
         uy: FloatArray,
@@ -501,7 +488,6 @@ class Pipeline:
             )
         x_px, y_px, _, idx = self._grid
         iy, ix = idx[0], idx[1]
-        fl = np.nan_to_num(flow[iy, ix], nan=0.0, posinf=0.0, neginf=0.0)
         planar = np.stack([ux[iy, ix], uy[iy, ix]], axis=1)
         if isinstance(grad, GradientField):
             gxs, gys = grad.sample(x_px, y_px)
@@ -515,7 +501,6 @@ class Pipeline:
             dominant_plane=plane,
             grid_x_px=x_px,
             grid_y_px=y_px,
-            flow=fl.astype(np.float32),
             planar_flow=planar.astype(np.float32),
             gradient=gradient.astype(np.float32),
             potential=potential.astype(np.float32),

@@ -12,14 +12,11 @@ from vpcli.config import PlaneParams
 from vpcli.core.records import FloatArray, ImageU8, PlaneFit
 
 PLANE = 255
-OBSTACLE = 0
 
 _CLASSIC_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS}
 
 
-def sample_correspondences(
-    flow: FloatArray, *, step_px: int, valid: npt.NDArray[np.bool_] | None = None
-) -> tuple[FloatArray, FloatArray]:
+def sample_correspondences(flow: FloatArray, *, step_px: int) -> tuple[FloatArray, FloatArray]:
     """Return (points at t-1, points at t), each (N, 2) float32, on a grid of the flow."""
     h, w = flow.shape[:2]
     off = step_px // 2
@@ -30,8 +27,6 @@ def sample_correspondences(
     src = np.stack([gx, gy], axis=-1).reshape(-1, 2)
     vec = sub.reshape(-1, 2)
     keep = np.isfinite(vec).all(axis=1)
-    if valid is not None:
-        keep &= valid[off::step_px, off::step_px][: len(ys), : len(xs)].reshape(-1)
     src = src[keep]
     return src, src + vec[keep]
 

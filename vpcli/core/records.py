@@ -70,7 +70,6 @@ class Layers:
     dominant_plane: ImageU8
     grid_x_px: FloatArray
     grid_y_px: FloatArray
-    flow: FloatArray
     planar_flow: FloatArray
     gradient: FloatArray
     potential: FloatArray
@@ -88,7 +87,6 @@ class FrameResult:
     planar_flow_px: float
     fit: PlaneFit | None = None
     layers: Layers | None = None
-    scale: float = 1.0
     ground_normal: tuple[float, float, float] | None = None
     """Unit normal of the ground in the camera frame (x right, y down, z ahead), pointing
     from the ground towards the camera; None without intrinsics or when not measurable."""
