@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.synthetic import forward_pair
 from vpcli.config import PipelineParams
@@ -31,18 +32,30 @@ def test_fill_unseen_marks_rows_leaving_the_image_only() -> None:
     assert (out[:6] == 0).all()
 
 
-def test_options_keep_the_turn_signs_on_a_synthetic_pair() -> None:
+@pytest.mark.parametrize("fill", [False, True], ids=["no-fill", "fill-unseen"])
+@pytest.mark.parametrize("direction", ["forward", "backward"])
+def test_options_keep_the_turn_signs_on_a_synthetic_pair(direction: str, fill: bool) -> None:
+    """Every combination turns away from the obstacle; fill_unseen decides the edge rows.
+
+    The floor moves down 3 px a frame: measured forward, its bottom rows leave the image
+    (no match in t); measured backward, its top rows have no source in t-1. Those rows are
+    obstacle without fill_unseen and plane with it.
+    """
     left = (slice(30, 210), slice(0, 90))
     a, b = forward_pair(obstacle=left)
-    for overrides in (
-        {"flow.direction": "backward"},
-        {"plane.fill_unseen": True},
-        {"flow.direction": "backward", "plane.fill_unseen": True},
-    ):
-        params = PipelineParams().with_overrides({"frames.scale": 1.0, **overrides})
-        pipeline = Pipeline(params, layers=True)
-        assert pipeline.step(a, frame_index=0, timestamp_ns=0) is None
-        result = pipeline.step(b, frame_index=1, timestamp_ns=1)
-        assert result is not None and result.status is Status.OK, overrides
-        assert result.command.rotation_rad < 0, overrides  # obstacle left: turn right
-        assert result.fit is not None and result.command.translation_m > 0
+    overrides = {"frames.scale": 1.0, "flow.direction": direction, "plane.fill_unseen": fill}
+    params = PipelineParams().with_overrides(overrides)
+    assert (params.flow.direction, params.plane.fill_unseen) == (direction, fill)
+    pipeline = Pipeline(params, layers=True)
+    assert pipeline.step(a, frame_index=0, timestamp_ns=0) is None
+    result = pipeline.step(b, frame_index=1, timestamp_ns=1)
+    assert result is not None and result.status is Status.OK
+    assert result.command.rotation_rad < 0  # obstacle left: turn right
+    assert result.fit is not None and result.command.translation_m > 0
+    assert result.layers is not None
+    plane = result.layers.dominant_plane
+    unseen = plane[-3:] if direction == "forward" else plane[:3]
+    if fill:
+        assert (unseen == 255).all()
+    else:
+        assert (unseen == 255).mean() < 0.5

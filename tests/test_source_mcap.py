@@ -16,7 +16,7 @@ from tests import mcap_fixtures as fx
 from tests.conftest import REALDATA
 from vpcli.cli import app
 from vpcli.config import PipelineParams
-from vpcli.core import FrameResult, Pipeline
+from vpcli.core import FrameResult, Pipeline, Status
 from vpcli.errors import DecodeError, InputError, UsageError
 from vpcli.sources import SourceOptions, open_source
 from vpcli.sources.base import Frame
@@ -465,10 +465,35 @@ def _fields(result: object) -> tuple[object, ...]:
     return tuple(getattr(result, k) for k in keys)
 
 
-@pytest.mark.realdata
-def test_dashcam_lossless_log_equals_the_mp4_exactly(tmp_path: Path) -> None:
+Analysis = tuple[list[Frame], list[FrameResult]]
+
+
+@pytest.fixture(scope="module")
+def dashcam_mp4() -> Analysis:
+    """The default pipeline over the first frames of the dashcam video (shared by 3 tests)."""
     if not DASHCAM.is_file():
         pytest.skip("../shared/realdata/dashcam not present")
+    return _analyse([DASHCAM])
+
+
+@pytest.fixture(scope="module")
+def dashcam_jpeg_log(tmp_path_factory: pytest.TempPathFactory) -> Analysis:
+    """The same frames as a ROS 2 log of JPEG CompressedImages, analysed alike."""
+    if not DASHCAM.is_file():
+        pytest.skip("../shared/realdata/dashcam not present")
+    payloads, times, _ = _dashcam("jpeg")
+    log = fx.write_ros2(
+        tmp_path_factory.mktemp("jpeg") / "dash.mcap",
+        payloads,
+        topic="/camera/image_raw/compressed",
+        log_times_ns=times,
+        chatter=0,
+    )
+    return _analyse([log])
+
+
+@pytest.mark.realdata
+def test_dashcam_lossless_log_equals_the_mp4_exactly(tmp_path: Path, dashcam_mp4: Analysis) -> None:
     payloads, times, _ = _dashcam("png")
     log = fx.write_ros2(
         tmp_path / "dash.mcap",
@@ -477,7 +502,7 @@ def test_dashcam_lossless_log_equals_the_mp4_exactly(tmp_path: Path) -> None:
         log_times_ns=times,
         chatter=0,
     )
-    video_frames, video_results = _analyse([DASHCAM])
+    video_frames, video_results = dashcam_mp4
     log_frames, log_results = _analyse([log])
     assert [f.timestamp_ns for f in log_frames] == [f.timestamp_ns for f in video_frames]
     assert len(log_results) == DASH_FRAMES - 1
@@ -491,20 +516,18 @@ WARM_UP_FRAMES = 8
 """Frames of a run before the ground's horizon estimate settles (see vpcli/core/ground.py)."""
 
 
+def _settled_ok_pairs(log: Analysis, video: Analysis) -> list[tuple[FrameResult, FrameResult]]:
+    """The (log, video) results of the frames after the warm-up that both call ok."""
+    pairs = list(zip(log[1], video[1], strict=True))[WARM_UP_FRAMES:]
+    return [(a, b) for a, b in pairs if a.status is b.status is Status.OK]
+
+
 @pytest.mark.realdata
-def test_dashcam_jpeg_log_matches_the_mp4_within_jpeg_tolerance(tmp_path: Path) -> None:
-    if not DASHCAM.is_file():
-        pytest.skip("../shared/realdata/dashcam not present")
-    payloads, times, _ = _dashcam("jpeg")
-    log = fx.write_ros2(
-        tmp_path / "dash.mcap",
-        payloads,
-        topic="/camera/image_raw/compressed",
-        log_times_ns=times,
-        chatter=0,
-    )
-    video_frames, video_results = _analyse([DASHCAM])
-    log_frames, log_results = _analyse([log])
+def test_dashcam_jpeg_log_matches_the_mp4_within_jpeg_tolerance(
+    dashcam_mp4: Analysis, dashcam_jpeg_log: Analysis
+) -> None:
+    video_frames, video_results = dashcam_mp4
+    log_frames, log_results = dashcam_jpeg_log
     assert [f.timestamp_ns for f in log_frames] == [f.timestamp_ns for f in video_frames]
     # Pixels: JPEG q95 noise (~0.4 level) plus the ~1.3 level offset between PyAV's gray
     # (limited-range Y stretched) and BT.601 gray of the RGB frame a robot would publish.
@@ -531,5 +554,34 @@ def test_dashcam_jpeg_log_matches_the_mp4_within_jpeg_tolerance(tmp_path: Path) 
     settled = gaps[WARM_UP_FRAMES:]
     assert np.median(settled) <= 0.05 and np.percentile(settled, 90) <= 0.15
     for a, b, agree in zip(log_results, video_results, same, strict=True):
-        if agree and a.status.value != "ok":
+        if agree and a.status is not Status.OK:
             assert a.command == b.command
+    # The frames both call ok: the plane and its motion agree frame by frame, and the run's
+    # mean command agrees (measured: mean T -0.015 against -0.018 m, mean plane 0.457
+    # against 0.458; per frame the plane fraction and planar flow correlate at 0.58).
+    ok = _settled_ok_pairs(dashcam_jpeg_log, dashcam_mp4)
+    assert len(ok) >= 0.9 * (len(log_results) - WARM_UP_FRAMES)
+    fraction = np.array([[a.plane_fraction, b.plane_fraction] for a, b in ok])
+    flow = np.array([[a.planar_flow_px, b.planar_flow_px] for a, b in ok])
+    assert np.corrcoef(fraction.T)[0, 1] > 0.4
+    assert np.corrcoef(flow.T)[0, 1] > 0.4
+    assert abs(fraction[:, 0].mean() - fraction[:, 1].mean()) <= 0.02
+    translation = np.array([[a.command.translation_m, b.command.translation_m] for a, b in ok])
+    assert abs(translation[:, 0].mean() - translation[:, 1].mean()) <= 0.01
+
+
+@pytest.mark.realdata
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: on the dashcam, +-1 grey level of JPEG noise flips the turn direction of "
+    "about 44 % of the ok frames (rotation correlates at 0.16 between the two inputs): the "
+    "command of this clip is dominated by image noise (reported in issue 11's closing note)",
+)
+def test_dashcam_jpeg_log_turns_like_the_mp4_frame_by_frame(
+    dashcam_mp4: Analysis, dashcam_jpeg_log: Analysis
+) -> None:
+    """Frame by frame, the ok frames' commands turn the same way on both inputs."""
+    ok = _settled_ok_pairs(dashcam_jpeg_log, dashcam_mp4)
+    rotation = np.array([[a.command.rotation_rad, b.command.rotation_rad] for a, b in ok])
+    assert np.mean(np.sign(rotation[:, 0]) == np.sign(rotation[:, 1])) >= 0.8
+    assert np.corrcoef(rotation.T)[0, 1] > 0.5
