@@ -50,8 +50,9 @@ def test_unknown_option_suggests_the_close_ones(tmp_path: Path) -> None:
 
 
 def test_unknown_option_of_the_group() -> None:
-    line = usage_error("--bogus")
-    assert line == "vpcli: error: no such option: --bogus; see 'vpcli --help'"
+    line = usage_error("--xyzzy")
+    assert line == "vpcli: error: no such option: --xyzzy; see 'vpcli --help'"
+    assert "no such option: --verbse (did you mean --verbose" in usage_error("--verbse")
 
 
 def test_unknown_command() -> None:
