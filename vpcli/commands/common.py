@@ -51,8 +51,7 @@ def configure_logging(*, verbose: bool, debug: bool) -> None:
     """Set the ``vpcli`` logger's level (warning, info with verbose, debug) and its handler."""
     logger = logging.getLogger("vpcli")
     logger.setLevel(LOG_LEVELS["debug" if debug else "verbose" if verbose else "quiet"])
-    if STDERR_HANDLER not in logger.handlers:
-        logger.addHandler(STDERR_HANDLER)
+    logger.addHandler(STDERR_HANDLER)  # once: addHandler skips a handler already there
 
 
 OUTPUTS_PANEL = "Outputs"
