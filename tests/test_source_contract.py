@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -165,3 +165,49 @@ def test_source_releases_its_files_on_every_exit(
     with open_source(paths, SourceOptions()) as source:  # read to the end
         assert len(list(source)) == FRAMES
     assert opened_under(tmp_path) == set()
+
+
+def _damaged_images(folder: Path) -> list[Path]:
+    (frames,) = _images(folder)
+    (frames / "f2.png").write_bytes(b"not an image")
+    return [frames]
+
+
+def _damaged_raw(folder: Path) -> list[Path]:
+    payloads = [fx.raw_payload(im, "rgb8") for im in RGB]
+    payloads[2] = replace(payloads[2], data=payloads[2].data[:100])  # a cut message
+    return [fx.write_ros2(folder / "raw.mcap", payloads)]
+
+
+def _damaged_compressed(folder: Path) -> list[Path]:
+    payloads = [fx.compressed_payload(im, "png") for im in RGB]
+    payloads[2] = fx.Payload(data=b"not an image", fmt="png")
+    return [fx.write_ros2(folder / "png.mcap", payloads)]
+
+
+def _damaged_foxglove(folder: Path) -> list[Path]:
+    payloads = [fx.compressed_payload(im, "jpeg") for im in RGB]
+    payloads[2] = fx.Payload(data=b"not an image", fmt="jpeg")
+    return [fx.write_foxglove_json(folder / "foxjson.mcap", payloads)]
+
+
+DAMAGED = {
+    "images": (_damaged_images, "f2.png"),
+    "ros2-raw": (_damaged_raw, "message 2"),
+    "ros2-compressed": (_damaged_compressed, "message 2"),
+    "foxglove-json-jpeg": (_damaged_foxglove, "message 2"),
+}
+
+
+@pytest.mark.parametrize("kind", list(DAMAGED))
+def test_source_counts_a_damaged_frame_and_goes_on(kind: str, tmp_path: Path) -> None:
+    """One undecodable frame of five: skipped, counted once, named in one warning."""
+    write, where = DAMAGED[kind]
+    with open_source(write(tmp_path), SourceOptions()) as source:
+        assert source.estimated_frames() == FRAMES  # the index still counts it
+        frames = list(source)
+    assert [f.index for f in frames] == [0, 1, 3, 4]  # the input's own numbering
+    stats = source.stats
+    assert (stats.undecodable, stats.out_of_order, stats.duplicates) == (1, 0, 0)
+    (warning,) = stats.warnings
+    assert warning.startswith("skipped undecodable") and where in warning
