@@ -133,17 +133,55 @@ class Limited:
     max_rss_bytes: int
 
 
+def own_peak_rss_bytes() -> int:
+    """Return this process's peak resident memory since it started its program.
+
+    ``ru_maxrss`` is no use here: Linux counts in it the memory of the parent the process
+    was forked from (exec keeps the old address space's peak), so a child of a big pytest
+    worker would report the worker's size. ``VmHWM`` is the peak of the new address space.
+    """
+    try:
+        with Path("/proc/self/status").open() as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+_PEAK_LAUNCHER = """
+import atexit, runpy, sys
+report = sys.argv.pop(1)
+def peak():
+    with open("/proc/self/status") as status:
+        kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+    with open(report, "w") as out:
+        out.write(str(kib * 1024))
+atexit.register(peak)
+sys.argv[0] = "vpcli"
+runpy.run_module("vpcli", run_name="__main__", alter_sys=True)
+"""
+"""Runs ``python -m vpcli ARGS`` and writes its own peak memory to a file at exit."""
+
+
 def run_limited(args: Sequence[str], cwd: Path, *, address_space: int = 3 * GIB) -> Limited:
-    """Run ``python -m vpcli ARGS`` with RLIMIT_AS set; return its output and peak RSS."""
+    """Run ``python -m vpcli ARGS`` with RLIMIT_AS set; return its output and peak RSS.
+
+    The peak is the command's own ``VmHWM`` (see :func:`own_peak_rss_bytes`), written at its
+    exit; when it cannot write it (killed, no /proc), the kernel's ``ru_maxrss``, which may
+    include the parent's.
+    """
 
     def limit() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
 
-    out, err = cwd / "limited.out", cwd / "limited.err"
+    out, err, peak = cwd / "limited.out", cwd / "limited.err", cwd / "limited.peak"
+    peak.unlink(missing_ok=True)
     env = {**os.environ, "VPCLI_DEBUG": "0", "COLUMNS": "200"}
     with out.open("wb") as fo, err.open("wb") as fe:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "vpcli", *args],
+            [sys.executable, "-c", _PEAK_LAUNCHER, str(peak), *args],
             cwd=cwd,
             stdout=fo,
             stderr=fe,
@@ -153,9 +191,10 @@ def run_limited(args: Sequence[str], cwd: Path, *, address_space: int = 3 * GIB)
         )
         _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
+    reported = peak.read_text() if peak.is_file() else ""
     return Limited(
         proc.returncode,
         out.read_text(encoding="utf-8", errors="replace"),
         err.read_text(encoding="utf-8", errors="replace"),
-        usage.ru_maxrss * 1024,
+        int(reported) if reported else usage.ru_maxrss * 1024,
     )

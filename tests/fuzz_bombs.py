@@ -13,7 +13,6 @@ examples pass; hypothesis prints the failing example otherwise.
 from __future__ import annotations
 
 import functools
-import resource
 import struct
 import sys
 import tempfile
@@ -23,7 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests import mcap_fixtures as fx
-from tests.bombs import GIB, WEBP_16383, bomb_chunk, insert_chunk, png_bytes
+from tests.bombs import GIB, WEBP_16383, bomb_chunk, insert_chunk, own_peak_rss_bytes, png_bytes
 from vpcli.errors import DecodeError, VpcliError
 from vpcli.limits import DEFAULT_LIMITS
 from vpcli.sources import SourceOptions, open_source
@@ -201,7 +200,7 @@ def main(examples: int, randomised: bool) -> int:
         st.integers(1 << 10, most),
         st.sampled_from(["true", "less", "more"]),
     )(config(check_chunk_bomb))()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = own_peak_rss_bytes()
     print(f"peak memory {peak / 2**20:.0f} MiB over {examples} examples per property")
     return 0 if peak < PEAK_BYTES else 1
 

@@ -170,16 +170,17 @@ def run_analysis(
                 )
                 summary.last_timestamp_ns = frame.timestamp_ns
                 if result is not None:
-                    log.debug(
-                        "frame %d at %d ns: %s %s, plane %.3f, T %.4f m, R %.4f rad",
-                        result.frame_index,
-                        result.timestamp_ns,
-                        result.status.value,
-                        result.reason.value,
-                        result.plane_fraction,
-                        result.command.translation_m,
-                        result.command.rotation_rad,
-                    )
+                    if log.isEnabledFor(logging.DEBUG):
+                        log.debug(
+                            "frame %d at %d ns: %s%s, plane %.3f, T %.4f m, R %.4f rad",
+                            result.frame_index,
+                            result.timestamp_ns,
+                            result.status.value,
+                            f" ({result.reason.value})" if result.reason.value else "",
+                            result.plane_fraction,
+                            result.command.translation_m,
+                            result.command.rotation_rad,
+                        )
                     for sink in sinks:
                         sink.write(result)
                     summary.frames_analysed += 1
