@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Any
 
 from vpcli.batch.plan import RunSettings, Task
 from vpcli.batch.worker import FAILED, NOT_RUN, RunResult
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import VpcliError
 
 
@@ -16,7 +16,7 @@ def estimate_frames(tasks: Sequence[Task], settings: RunSettings) -> list[int] |
 
     An input that cannot be opened counts 0 (its run fails at once).
     """
-    from vpcli.commands.analyze import _selected_total
+    from vpcli.analysis import selected_total
     from vpcli.sources import open_source
 
     totals = []
@@ -28,11 +28,11 @@ def estimate_frames(tasks: Sequence[Task], settings: RunSettings) -> list[int] |
             n = 0
         if n is None:
             return None
-        totals.append(_selected_total(n, settings.selection))
+        totals.append(selected_total(n, settings.selection))
     return totals
 
 
-class BatchProgress:
+class BatchProgress(ClosedOnExit):
     """Collects the rows and drives the bar (a no-op without a terminal)."""
 
     def __init__(self, tasks: Sequence[Task], totals: list[int] | None, *, enabled: bool) -> None:
@@ -79,15 +79,10 @@ class BatchProgress:
             self._task = self._progress.add_task("batch", total=self._total, state=self._state())
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         """Close the bar."""
         if self._progress is not None:
-            self._progress.__exit__(exc_type, exc, tb)
+            self._progress.stop()
 
     def _state(self) -> str:
         """Return the counts shown beside the bar."""

@@ -11,9 +11,9 @@ from typing import Annotated
 import typer
 
 from vpcli.commands.common import command_errors
-from vpcli.commands.outputs import MCAP_NAME, RunFolder, write_text_atomic
 from vpcli.errors import InputError, OutputError, UsageError
-from vpcli.files import refuse_overwriting_inputs
+from vpcli.files import refuse_overwriting_inputs, write_text_atomic
+from vpcli.run_folder import MCAP_NAME, RunFolder
 
 
 def resolve_mcap(path: Path) -> Path:
@@ -58,8 +58,8 @@ def export(
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing CSV.")] = False,
 ) -> None:
     """Turn an analysis MCAP into CSV, identical to the CSV analyze wrote."""
+    from vpcli.readers import read_control_rows
     from vpcli.sinks.csv_table import HEADER, format_row
-    from vpcli.sinks.mcap_log import read_control_rows
 
     mcap = resolve_mcap(analysis)
     if output is not None:

@@ -61,6 +61,9 @@ HORIZON_FRAMES = 5
 PREWARP = True
 """Warp frame b by the previous ground motion before the flow (large displacements)."""
 
+VANISHING_LINE_MARGIN = 0.1
+"""The vanishing-line cut starts this share of the image height above the line (its error)."""
+
 START = 1.0
 FULL = 3.0
 
@@ -103,6 +106,16 @@ def field_plane(plane: ImageU8, cut_rows: int) -> ImageU8:
     out: ImageU8 = plane.copy()
     out[:cut_rows] = plane[cut_rows]
     return out
+
+
+def check_roi_fits(roi_px: tuple[int, int, int, int], width_px: int, height_px: int) -> None:
+    """Raise UsageError when a region of interest does not fit a frame of this size."""
+    x, y, w, h = roi_px
+    if x + w > width_px or y + h > height_px:
+        raise UsageError(
+            f"region of interest x={x} y={y} w={w} h={h} does not fit the "
+            f"{width_px}x{height_px} frame"
+        )
 
 
 class Pipeline:
@@ -157,11 +170,7 @@ class Pipeline:
         fp = self.params.frames
         if fp.roi_px is not None:
             x, y, w, h = fp.roi_px
-            ih, iw = gray.shape
-            if x + w > iw or y + h > ih:
-                raise UsageError(
-                    f"region of interest x={x} y={y} w={w} h={h} does not fit the {iw}x{ih} frame"
-                )
+            check_roi_fits(fp.roi_px, gray.shape[1], gray.shape[0])
             gray = gray[y : y + h, x : x + w]
         scale = self.scale_for(gray.shape[1])
         if scale != 1.0:
@@ -427,7 +436,7 @@ class Pipeline:
                 # nor is anything beyond the plane's own horizon line
                 geo = chosen.horizon_row_px
                 if geo is not None and 0.0 <= geo < shape[0]:
-                    top = max(top, geo)
+                    top = max(top, geo - VANISHING_LINE_MARGIN * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
         else:
             self._misses += 1

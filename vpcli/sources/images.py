@@ -8,15 +8,15 @@ import logging
 import re
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 
 import cv2
 import numpy as np
 
+from vpcli.closing import ClosedOnExit
 from vpcli.errors import DecodeError, InputError
 from vpcli.headers import check_image
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
-from vpcli.sources.base import Frame, SourceStats, check_fps
+from vpcli.sources.base import Frame, FramePicker, Pick, SourceStats, check_fps
 from vpcli.sources.image_messages import Scale16, declared_bits
 from vpcli.sources.timestamps import TimeTable, read_time_table
 
@@ -122,7 +122,7 @@ def timed_files(files: list[Path], table: TimeTable) -> list[tuple[Path, int]]:
     return [(f, times[f]) for f in ordered]
 
 
-class ImageFolderSource:
+class ImageFolderSource(ClosedOnExit):
     """Frames from image files; frame i has timestamp i / fps, or its time from a table."""
 
     def __init__(
@@ -164,21 +164,25 @@ class ImageFolderSource:
         self._times_ns = [t for _, t in timed]
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Nothing to close."""
+    def close(self) -> None:
+        """Nothing to release: the files are read one at a time."""
 
     def estimated_frames(self) -> int | None:
         """Return the number of image files."""
         return len(self._files)
 
     def __iter__(self) -> Iterator[Frame]:
-        """Yield gray frames; unreadable files are skipped and counted with their reason."""
+        """Yield every frame; unreadable files are skipped and counted with their reason."""
+        return self.frames(FramePicker())
+
+    def frames(self, picker: FramePicker) -> Iterator[Frame]:
+        """Yield the frames the picker keeps; the files it drops are not read."""
         for index, (file, timestamp_ns) in enumerate(zip(self._files, self._times_ns, strict=True)):
+            pick = picker.decide(timestamp_ns)
+            if pick is Pick.STOP:
+                return
+            if pick is Pick.SKIP:
+                continue
             try:
                 image = self._read(file)
             except DecodeError as exc:
@@ -187,7 +191,8 @@ class ImageFolderSource:
                 self.stats.skipped(file.name, str(exc).removeprefix(f"{file}: "))
                 log.debug("skipping unreadable image %s: %s", file, exc)
                 continue
-            yield Frame(index=index, timestamp_ns=timestamp_ns, image=image)
+            if picker.decoded(timestamp_ns):
+                yield Frame(index=index, timestamp_ns=timestamp_ns, image=image)
         self._finish()
 
     def _finish(self) -> None:
