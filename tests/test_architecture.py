@@ -18,13 +18,14 @@ PACKAGE = Path(__file__).resolve().parents[1] / "vpcli"
 
 # layer -> the vpcli modules it may import (prefixes)
 ALLOWED = {
-    "core": ("vpcli.core", "vpcli.config", "vpcli.errors"),
+    "core": ("vpcli.core", "vpcli.config", "vpcli.errors", "vpcli.schema"),
     "sources": (
         "vpcli.sources",
         "vpcli.closing",
         "vpcli.core",
         "vpcli.config",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.limits",
         "vpcli.headers",
         "vpcli.mcap_budget",
@@ -36,6 +37,7 @@ ALLOWED = {
         "vpcli.config",
         "vpcli.csv_text",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.files",
         "vpcli.limits",
         "vpcli.headers",
@@ -49,6 +51,7 @@ ALLOWED = {
         "vpcli.config",
         "vpcli.csv_text",
         "vpcli.errors",
+        "vpcli.schema",
         "vpcli.files",
         "vpcli.limits",
         "vpcli.headers",

@@ -58,15 +58,6 @@ MIN_TRUSTED_SHARE = 0.02
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
 
-PREWARP = True
-"""Warp frame b by the previous ground motion before the flow (large displacements)."""
-
-VANISHING_LINE_MARGIN = 0.1
-"""The vanishing-line cut starts this share of the image height above the line (its error)."""
-
-START = 1.0
-FULL = 3.0
-
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
 
@@ -239,13 +230,14 @@ class Pipeline:
         tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
         predicted = None
         if (
-            PREWARP
+            p.flow.prewarp
             and p.ground.select != "largest"
             and self._prior is not None
             and self._misses == 0
         ):
             scale = self._tolerance_scale(w)
-            predicted = GroundPrediction(self._prior, START * scale, FULL * scale)
+            start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
+            predicted = GroundPrediction(self._prior, start, full)
         seen_b = b if predicted is None else predicted.warp(b)
         flow = self._flow(a, seen_b)
         trusted_px = self._trusted(a, seen_b, flow)
@@ -436,7 +428,7 @@ class Pipeline:
                 # nor is anything beyond the plane's own horizon line
                 geo = chosen.horizon_row_px
                 if geo is not None and 0.0 <= geo < shape[0]:
-                    top = max(top, geo - VANISHING_LINE_MARGIN * shape[0])
+                    top = max(top, geo - p.ground.vanishing_line_margin * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
         else:
             self._misses += 1

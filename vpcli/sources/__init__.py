@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from vpcli.config import FrameSelection
 from vpcli.errors import InputError, UsageError
 from vpcli.limits import DEFAULT_LIMITS, LimitsParams
 from vpcli.sources.base import Frame, FramePicker, FrameSource, Pick, SourceStats, check_fps
@@ -31,43 +31,6 @@ class SourceOptions:
     timestamps: Path | None = None
     """A table of capture times for an image folder (see vpcli.sources.timestamps)."""
     limits: LimitsParams = DEFAULT_LIMITS
-
-
-@dataclass(frozen=True)
-class FrameSelection:
-    """Which frames of the input to analyse: a time window, a stride and a count."""
-
-    start_s: float = 0.0
-    end_s: float | None = None
-    every: int = 1
-    max_frames: int | None = None
-
-    def validate(self) -> FrameSelection:
-        """Raise UsageError on an invalid selection; return self."""
-        _check_seconds("--start", self.start_s)
-        if self.end_s is not None:
-            _check_seconds("--end", self.end_s)
-        if self.start_s < 0:
-            raise UsageError(f"--start must be >= 0 seconds, got {self.start_s}")
-        if self.end_s is not None and self.end_s <= self.start_s:
-            raise UsageError(f"--end ({self.end_s}) must be after --start ({self.start_s})")
-        if self.every < 1:
-            raise UsageError(f"--every must be >= 1, got {self.every}")
-        if self.max_frames is not None and self.max_frames < 1:
-            raise UsageError(f"--max-frames must be >= 1, got {self.max_frames}")
-        return self
-
-
-MAX_SECONDS = 1e9
-"""Largest --start and --end, seconds (about 31 years; nanoseconds stay within int64)."""
-
-
-def _check_seconds(option: str, value: float) -> None:
-    """Raise UsageError unless a time option is a finite number of seconds in range."""
-    if not math.isfinite(value) or abs(value) > MAX_SECONDS:
-        raise UsageError(
-            f"{option} must be a finite number of seconds up to {MAX_SECONDS:g}, got {value}"
-        )
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
