@@ -8,8 +8,13 @@ Its names are imported on first use, so that ``import vpcli`` (and the CLI) star
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 from typing import TYPE_CHECKING, Any
+
+# Library code logs to the "vpcli" logger and stays quiet unless the application configures
+# logging; the command line installs its own stderr handler (-v/--verbose, --debug).
+logging.getLogger("vpcli").addHandler(logging.NullHandler())
 
 # OpenCV prints its own warnings (``[ WARN ] ... TIFFRGBAImageOK``) on stderr; vpcli reports
 # every failure itself, so they are off unless the user sets OPENCV_LOG_LEVEL.
