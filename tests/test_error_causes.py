@@ -1,4 +1,4 @@
-"""Errors keep their cause: ``raise ... from exc`` in the library, hidden only at the CLI boundary."""
+"""Errors keep their cause (``raise ... from exc``); only the CLI boundary hides it."""
 
 from __future__ import annotations
 
