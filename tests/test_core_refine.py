@@ -12,14 +12,13 @@ from vpcli.core.records import PlaneFit
 from vpcli.core.refine import fill_unseen, to_forward
 
 
-def test_to_forward_negates_flows_and_inverts_the_matrix() -> None:
+def test_to_forward_negates_the_planar_flow_and_inverts_the_matrix() -> None:
     matrix = np.array([[1.0, 0.0, 2.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]])
     fit = PlaneFit(matrix=matrix, model="homography", inlier_fraction=0.9)
-    flow = np.ones((2, 3, 2), np.float32)
     ux = np.full((2, 3), 2.0, np.float32)
     uy = np.full((2, 3), -3.0, np.float32)
-    f, fx, fy, g = to_forward(flow, ux, uy, fit)
-    assert (f == -1).all() and (fx == -2).all() and (fy == 3).all()
+    fx, fy, g = to_forward(ux, uy, fit)
+    assert (fx == -2).all() and (fy == 3).all()
     np.testing.assert_allclose(g.matrix @ matrix, np.eye(3), atol=1e-12)
     assert g.inlier_fraction == 0.9
 

@@ -292,7 +292,7 @@ class Pipeline:
             cut = max(0, min(h - 1, math.ceil(row)))
             plane[:cut] = 0
         if backward:
-            flow, ux, uy, fit = to_forward(flow, ux, uy, fit)
+            ux, uy, fit = to_forward(ux, uy, fit)
         on_idx = np.flatnonzero(plane)
         fraction = float(len(on_idx)) / plane.size
         sampled = on_idx[::7]

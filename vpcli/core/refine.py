@@ -22,19 +22,19 @@ from vpcli.core.records import FloatArray, ImageU8, PlaneFit
 
 
 def to_forward(
-    flow: FloatArray, planar_x: FloatArray, planar_y: FloatArray, fit: PlaneFit
-) -> tuple[FloatArray, FloatArray, FloatArray, PlaneFit]:
-    """Return (flow, ûx, ûy, fit) of a backward (t -> t-1) fit as forward quantities at t.
+    planar_x: FloatArray, planar_y: FloatArray, fit: PlaneFit
+) -> tuple[FloatArray, FloatArray, PlaneFit]:
+    """Return (ûx, ûy, fit) of a backward (t -> t-1) fit as forward quantities at t.
 
     A pixel x of frame t came from H_b(x) in t-1, so the forward displacement that arrived
-    at x is x - H_b(x) = -û_b(x); likewise for the measured flow. The fit's matrix becomes
+    at x is x - H_b(x) = -û_b(x). The fit's matrix becomes
     H_b⁻¹, which maps t-1 to t as ``PlaneFit`` documents (unchanged if H_b is singular).
     """
     try:
         matrix = np.asarray(np.linalg.inv(fit.matrix), dtype=np.float64)
     except np.linalg.LinAlgError:
         matrix = fit.matrix
-    return -flow, -planar_x, -planar_y, replace(fit, matrix=matrix)
+    return -planar_x, -planar_y, replace(fit, matrix=matrix)
 
 
 def fill_unseen(plane: ImageU8, planar_y: FloatArray, *, margin_px: float = 1.0) -> ImageU8:
