@@ -6,7 +6,7 @@
   rows entering at the bottom of the image, which a forward flow cannot match and marks as
   obstacle, are matched. ``to_forward`` turns the results back into the forward quantities
   the potential uses (û = the planar displacement that brought each pixel of t there).
-  The default is ``forward`` (see docs/method.md).
+  The default is ``backward``; ``docs/paper.toml`` keeps the paper's ``forward`` (docs/method.md).
 - ``plane.fill_unseen``: pixels whose planar motion takes them above or below the other
   frame have no measurable flow (the paper's test calls them obstacle: a false obstacle
   band along the bottom edge the floor leaves by); ``fill_unseen`` marks them as plane.
