@@ -228,3 +228,19 @@ def test_nothing_beyond_the_grounds_vanishing_line_is_ground() -> None:
     assert (off.layers.dominant_plane[above] > 0).mean() > 0.2
     assert (on.layers.dominant_plane[above] > 0).mean() < 0.05
     assert (on.layers.dominant_plane[below] > 0).mean() > 0.9
+
+
+def test_what_stands_between_the_ground_and_its_vanishing_line_repels() -> None:
+    # the plane ends at the top of the floor's telling inliers, below its vanishing line
+    # (row 67): the band between may hold a wall or a car standing on the ground, so the
+    # field keeps it an obstacle; only the rows beyond the vanishing line are a border
+    result = run(perspective_floor_frames(4, 10.0), FULL)[-1]
+    assert result.status is Status.OK and result.layers is not None
+    layers = result.layers
+    top = int(np.flatnonzero((layers.dominant_plane > 0).mean(axis=1) > 0.5).min())
+    assert top > true_horizon(10.0) + 16
+    size = np.hypot(layers.gradient[:, 0], layers.gradient[:, 1])
+    at_edge = np.abs(layers.grid_y_px - top) <= 16
+    beyond = layers.grid_y_px < true_horizon(10.0) - 16
+    assert float(size[at_edge].mean()) > 1.0
+    assert float(size[beyond].max()) < 0.05

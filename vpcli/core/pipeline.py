@@ -85,12 +85,14 @@ def _inf_where_not_finite(flow: FloatArray) -> FloatArray:
 
 
 def field_plane(plane: ImageU8, cut_rows: int) -> ImageU8:
-    """Return the plane the repulsive field is computed on: the horizon is a border.
+    """Return the plane the repulsive field is computed on: the vanishing line is a border.
 
-    Rows beyond the ground's horizon are not ground, but they are not an obstacle in front
-    of the robot either: a full-width band of obstacle at the top would push every robot
-    backwards. They take the labels of the first row below the horizon, so the field has no
-    gradient across it (as at the image border, which the smoothing replicates).
+    Rows beyond the ground's vanishing line (sky, far background) are not ground, but they
+    are not an obstacle in front of the robot either: a full-width band of obstacle at the
+    top would push every robot backwards. They take the labels of the first row below the
+    line, so the field has no gradient across it (as at the image border, which the
+    smoothing replicates). Rows below the line that the horizon cut removed stay obstacles:
+    they may be a wall or a car standing on the ground (``Pipeline._border_rows``).
     """
     if cut_rows <= 0:
         return plane
@@ -136,6 +138,8 @@ class Pipeline:
         self._prior: np.ndarray | None = None
         self._misses = 0
         self._horizons: list[float] = []
+        self._lines: list[float] = []
+        """The ground's vanishing-line rows in the last frames (inside the image only)."""
 
     def reset(self) -> None:
         """Forget the previous frame: the next frame starts a new pair."""
@@ -144,6 +148,7 @@ class Pipeline:
         self._prior = None
         self._misses = 0
         self._horizons = []
+        self._lines = []
 
     def scale_for(self, width_px: int) -> float:
         """Return the processing scale of a frame (after the ROI) of this width.
@@ -321,7 +326,9 @@ class Pipeline:
             status, command, reason = Status.NO_MOTION, STOP, Reason.STILL
             grad = None
         else:
-            grad = gradient_field(field_plane(plane, cut), sigma_px=p.field.sigma_px)
+            grad = gradient_field(
+                field_plane(plane, self._border_rows(cut)), sigma_px=p.field.sigma_px
+            )
             force = control_force(
                 grad.mean(),
                 mean_planar_flow_on_plane(plane, ux, uy),
@@ -344,6 +351,16 @@ class Pipeline:
             camera_pitch_rad=pitch,
             reason=reason,
         )
+
+    def _border_rows(self, cut: int) -> int:
+        """Return how many top rows the field treats as border: those beyond the vanishing line.
+
+        Rows between the vanishing line and the cut are not ground but may hold what stands
+        on it (a wall ahead, a car whose base ends the road's inliers): they stay obstacles.
+        """
+        if cut <= 0 or not self._lines:
+            return 0
+        return max(0, min(cut, math.floor(float(np.median(self._lines)))))
 
     def _camera_matrix(self, shape: tuple[int, int]) -> np.ndarray | None:
         """Return K of the processed frame, or None without intrinsics or for another size."""
@@ -430,11 +447,15 @@ class Pipeline:
                 if geo is not None and 0.0 <= geo < shape[0]:
                     top = max(top, geo - p.ground.vanishing_line_margin * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
+            line = chosen.horizon_row_px
+            if line is not None and 0.0 <= line < shape[0]:
+                self._lines = [*self._lines[-(HORIZON_FRAMES - 1) :], line]
         else:
             self._misses += 1
             if self._misses > p.ground.continuity_max_misses:
                 self._prior = None
                 self._horizons = []
+                self._lines = []
         return chosen
 
     def _label_untrusted(
