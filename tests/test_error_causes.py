@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import os
 from pathlib import Path
 
 import pytest
@@ -60,3 +61,17 @@ def test_debug_shows_the_cause_and_the_plain_run_one_line(
     debug = runner.invoke(app, ["--debug", *args])
     assert isinstance(debug.exception, UsageError)
     assert isinstance(debug.exception.__cause__, FileNotFoundError)
+
+
+def test_debug_does_not_outlive_the_command(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("VPCLI_DEBUG", raising=False)
+    runner = CliRunner()
+    args = ["--debug", "analyze", str(tmp_path / "x.mp4"), "--config", str(tmp_path / "no.toml")]
+    result = runner.invoke(app, args)
+    assert isinstance(result.exception, UsageError)  # --debug was in force during the run
+    assert "VPCLI_DEBUG" not in os.environ
+    monkeypatch.setenv("VPCLI_DEBUG", "0")
+    runner.invoke(app, args)
+    assert os.environ["VPCLI_DEBUG"] == "0"

@@ -33,6 +33,7 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def root(
+    ctx: typer.Context,
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
     ] = False,
@@ -49,8 +50,20 @@ def root(
     """Robot navigation by visual potential, offline."""
     del version  # handled eagerly by its callback
     if debug:
+        # the environment carries it to batch workers; restored when the command ends, so
+        # that an in-process caller (CliRunner, a notebook) does not keep it
+        before = os.environ.get("VPCLI_DEBUG")
         os.environ["VPCLI_DEBUG"] = "1"
+        ctx.call_on_close(lambda: _restore_debug(before))
     configure_logging(verbose=verbose, debug=debug or debug_enabled())
+
+
+def _restore_debug(value: str | None) -> None:
+    """Put ``VPCLI_DEBUG`` back as it was before ``--debug`` set it."""
+    if value is None:
+        os.environ.pop("VPCLI_DEBUG", None)
+    else:
+        os.environ["VPCLI_DEBUG"] = value
 
 
 COMMANDS = (
