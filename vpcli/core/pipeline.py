@@ -232,7 +232,8 @@ class Pipeline:
         backward = p.flow.direction == "backward"
         a, b = (cur, prev) if backward else (prev, cur)
         h, w = cur.shape
-        tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
+        scale = self._tolerance_scale(w)
+        tol_px = p.plane.tolerance_px * scale
         predicted = None
         if (
             p.flow.prewarp
@@ -240,7 +241,6 @@ class Pipeline:
             and self._prior is not None
             and self._misses == 0
         ):
-            scale = self._tolerance_scale(w)
             start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
             predicted = GroundPrediction(self._prior, start, full)
         seen_b = b if predicted is None else predicted.warp(b)
@@ -439,17 +439,18 @@ class Pipeline:
         chosen = choose(found, p.ground)
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
+            line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image
+            if line is not None and not 0.0 <= line < shape[0]:
+                line = None
+            if line is not None:
+                self._lines = [*self._lines[-(HORIZON_FRAMES - 1) :], line]
             if chosen.top_row_px is not None:
                 # each sample stands for its grid cell, which reaches half a step above it
                 top = chosen.top_row_px - 0.5 * p.plane.fit_step_px
-                # nor is anything beyond the plane's own horizon line
-                geo = chosen.horizon_row_px
-                if geo is not None and 0.0 <= geo < shape[0]:
-                    top = max(top, geo - p.ground.vanishing_line_margin * shape[0])
+                # nor is anything beyond the plane's own vanishing line
+                if line is not None:
+                    top = max(top, line - p.ground.vanishing_line_margin * shape[0])
                 self._horizons = [*self._horizons[-(HORIZON_FRAMES - 1) :], top]
-            line = chosen.horizon_row_px
-            if line is not None and 0.0 <= line < shape[0]:
-                self._lines = [*self._lines[-(HORIZON_FRAMES - 1) :], line]
         else:
             self._misses += 1
             if self._misses > p.ground.continuity_max_misses:
