@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from vpcli.core.camera import DEFAULT_MIN_PARALLAX_PX, CameraIntrinsics, plane_normal  # noqa: E402
+from vpcli.core.camera import DEFAULT_MIN_PARALLAX_PX, plane_normal  # noqa: E402
 from vpcli.sim.maps import CameraParams, EnvMap, Pose  # noqa: E402
-from vpcli.sim.render import Renderer, floor_homography  # noqa: E402
+from vpcli.sim.render import Renderer, camera_intrinsics, floor_homography  # noqa: E402
 
 BINS_PX = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 1e9)
 LIMIT_DEG = 4.0
@@ -97,14 +97,7 @@ def measure(renderer: Renderer, step_m: float, turn_rad: float) -> dict[str, Any
     if len(pts) < 8:
         return {**row, "result": "no floor"}
     h, inliers = cv2.findHomography(pts, pts + flow[ys[keep], xs[keep]], cv2.RANSAC, 0.5)
-    k = CameraIntrinsics(
-        cam.focal_px,
-        cam.focal_px,
-        (cam.width_px - 1) / 2,
-        (cam.height_px - 1) / 2,
-        cam.width_px,
-        cam.height_px,
-    ).matrix()
+    k = camera_intrinsics(cam).matrix()
     if h is None:
         return {**row, "result": "no fit"}
     c, si = math.cos(turn_rad), math.sin(turn_rad)

@@ -320,6 +320,8 @@ def _rendered_pair(env, step_m: float, turn_rad: float):  # type: ignore[no-unty
 
 def _fitted_normal(env, f0, f1, on_plane: np.ndarray):  # type: ignore[no-untyped-def]
     """Fit a homography to the DIS flow on the plane's pixels and return its normal."""
+    from vpcli.sim.render import camera_intrinsics
+
     flow = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(
         f0.image, f1.image, None
     )
@@ -329,14 +331,7 @@ def _fitted_normal(env, f0, f1, on_plane: np.ndarray):  # type: ignore[no-untype
     pts = np.stack([xs[keep], ys[keep]], axis=1).astype(np.float32)
     dst = pts + flow[ys[keep], xs[keep]]
     h, inliers = cv2.findHomography(pts, dst, cv2.RANSAC, 0.5)
-    k = CameraIntrinsics(
-        cam.focal_px,
-        cam.focal_px,
-        (cam.width_px - 1) / 2,
-        (cam.height_px - 1) / 2,
-        cam.width_px,
-        cam.height_px,
-    ).matrix()
+    k = camera_intrinsics(cam).matrix()
     return plane_normal(h, k, pts[inliers.ravel() > 0])
 
 

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.core.camera import CameraIntrinsics
 from vpcli.core.records import ImageU8
 from vpcli.sim.appearance import Appearance
 from vpcli.sim.maps import CameraParams, EnvMap, MovingBox, Pose
@@ -76,6 +77,14 @@ def distort_normalised(x: F64Array, y: F64Array, k1: float) -> tuple[F64Array, F
     """Apply x_d = x (1 + k1 r^2) to normalised undistorted coordinates."""
     g = 1.0 + k1 * (x * x + y * y)
     return x * g, y * g
+
+
+def camera_intrinsics(camera: CameraParams) -> CameraIntrinsics:
+    """Return the pinhole intrinsics of a rendered camera (principal point at the centre)."""
+    cx, cy = (camera.width_px - 1) / 2.0, (camera.height_px - 1) / 2.0
+    return CameraIntrinsics(
+        camera.focal_px, camera.focal_px, cx, cy, camera.width_px, camera.height_px
+    )
 
 
 def horizon_row_px(camera: CameraParams) -> float:
