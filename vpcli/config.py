@@ -831,7 +831,7 @@ class SimParams:
         high=10.0,
     )
     fallback: Fallback = param(
-        "keep",
+        "rotate",
         "Without a command (no plane / no motion): keep the last command, or rotate in place.",
         flag="--fallback",
     )

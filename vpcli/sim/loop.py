@@ -19,7 +19,7 @@ from vpcli.config import TrialParams as TrialParams
 from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8, Status
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
-from vpcli.sim.render import RenderedFrame, Renderer
+from vpcli.sim.render import RenderedFrame, Renderer, camera_intrinsics
 from vpcli.sim.robot import first_contact, move
 
 SIM_OVERRIDES: dict[str, object] = {
@@ -29,16 +29,6 @@ SIM_OVERRIDES: dict[str, object] = {
     "plane.tolerance_px": 0.3,
     "plane.tolerance_rel": 0.05,
     "frames.scale": 0.5,
-    # The closed loop keeps the largest-plane rule of the paper, with the flow from t-1 to
-    # t and no flow confidence: in the rendered maps the floor is the largest plane, and in
-    # closed loop (500 steps, 20 % errors) the ground rule of analyze reached 0-10 %
-    # collision-free against 77-90 % for this rule (docs/simulate.md).
-    "ground.select": "largest",
-    "flow.direction": "forward",
-    "confidence.fb_check": False,
-    "confidence.texture_min": 0.0,
-    "confidence.photometric": False,
-    "plane.min_fraction": 0.5,
 }
 """The simulator's own pipeline defaults over the analyze defaults (see docs/simulate.md)."""
 
@@ -148,7 +138,9 @@ def run(
     params = pipeline_params.validate()
     renderer = renderer or Renderer(env)
     clearance = clearance or clearance_map(env)
-    pipeline = Pipeline(params, layers=layers)
+    # the robot knows its own camera: with intrinsics the ground's normal must be near the
+    # camera's down axis, so a wall that fills the view is not taken for the floor
+    pipeline = Pipeline(params, layers=layers, intrinsics=camera_intrinsics(env.camera))
     motion_rng, plane_rng = rng.spawn(2)
     hook = plane_corruptor(sim.plane_error, plane_rng) if sim.plane_error > 0 else None
     pose = start or env.start
