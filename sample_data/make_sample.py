@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv, write_text
+from vpcli.files import write_text_atomic
+from vpcli.sim.files import MaskWriter, VideoWriter, trajectory_csv
 from vpcli.sim.loop import SimParams, frame_timestamp_ns, run, sim_pipeline_params
 from vpcli.sim.maps import Pose, load_map
 
@@ -21,6 +22,16 @@ HERE = Path(__file__).resolve().parent
 STEPS = 50
 DT_S = 0.1
 START = Pose(2.2, 1.5, 0.75)
+CLIP_SETTINGS: dict[str, object] = {
+    "ground.select": "largest",
+    "flow.direction": "forward",
+    "confidence.fb_check": False,
+    "confidence.texture_min": 0.0,
+    "confidence.photometric": False,
+    "plane.min_fraction": 0.5,
+}
+"""The simulator's pipeline defaults the clip was made with (before 2026-12-15: the largest
+plane), kept so that the clip and the golden analysis made from it stay the same."""
 
 
 def main() -> None:
@@ -31,16 +42,17 @@ def main() -> None:
     masks_dir.mkdir(parents=True, exist_ok=True)
     for old in masks_dir.glob("*.png"):
         old.unlink()
-    sim = SimParams(steps=STEPS, dt_s=DT_S)
+    sim = SimParams(steps=STEPS, dt_s=DT_S, fallback="keep")
+    params = sim_pipeline_params().with_overrides(CLIP_SETTINGS)
     records = []
     with VideoWriter(out / "camera.mp4", dt_s=DT_S) as video, MaskWriter(masks_dir) as masks:
-        for step in run(env, sim, sim_pipeline_params(), rng=np.random.default_rng(0), start=START):
+        for step in run(env, sim, params, rng=np.random.default_rng(0), start=START):
             records.append(step.record)
             if step.frame is not None:
                 k = step.record.step
                 video.write(step.frame.image, k)
                 masks.write(step.frame.floor_mask, k, frame_timestamp_ns(k, DT_S))
-    write_text(out / "trajectory.csv", trajectory_csv(records))
+    write_text_atomic(out / "trajectory.csv", trajectory_csv(records))
     collided = records[-1].collided
     print(f"wrote {out}: {len(records)} frames, collided={collided}")
 

@@ -76,16 +76,18 @@ def test_open_room_moves_forward_without_collision() -> None:
 @pytest.mark.parametrize(("side", "sign"), [("left", -1.0), ("right", 1.0)])
 def test_first_commands_turn_away_from_the_obstacle(side: str, sign: float) -> None:
     env = corridor(side)
-    recs = run_records(env, SimParams(steps=6), sim_pipeline_params(), rng=np.random.default_rng(0))
+    recs = run_records(env, SimParams(steps=9), sim_pipeline_params(), rng=np.random.default_rng(0))
     ok = [r for r in recs if r.status == "ok"]
-    assert len(ok) == 5
-    # obstacle on the left: R < 0 (a right turn, REP 103); on the right: R > 0. The very
-    # first pair may still be about straight (|R| < 0.1 Rm); the turn then builds up.
+    assert len(ok) == 8
+    # obstacle on the left: R < 0 (a right turn, REP 103); on the right: R > 0. The first
+    # command already turns away. After a turn on the spot the columns that enter the
+    # image on the side turned to have no source in the previous frame and are obstacle
+    # for a pair or two (docs/simulate.md), which may swing the robot back briefly; from
+    # the fifth command on it turns away steadily.
     rm = sim_pipeline_params().control.max_rotation_rad
-    assert sum(sign * r.rotation_rad > 0 for r in ok) >= 4
-    assert all(sign * r.rotation_rad > -0.1 * rm for r in ok)
-    assert all(sign * r.rotation_rad > 0.2 * rm for r in ok[1:])
-    assert sum(r.rotation_rad for r in ok) * sign > 0
+    assert sign * ok[0].rotation_rad > 0.2 * rm
+    assert all(sign * r.rotation_rad > 0.2 * rm for r in ok[4:])
+    assert sum(r.rotation_rad for r in ok) * sign > 2 * rm
 
 
 def test_errors_are_reproducible_with_a_seed() -> None:
@@ -121,8 +123,9 @@ def test_plane_corruptor_flips_the_given_fraction() -> None:
 
 def test_collision_ends_the_run_and_is_recorded() -> None:
     env = corridor(None)
-    # start 0.25 m from the wall at y = 2.8 m, facing it
-    start = Pose(3.0, 2.55, math.pi / 2)
+    # start 0.23 m from the wall at y = 2.8 m, facing it: the start step of Tm = 0.05 m
+    # forward, made before the pipeline has a command, touches it
+    start = Pose(3.0, 2.57, math.pi / 2)
     recs = run_records(
         env, SimParams(steps=20), sim_pipeline_params(), rng=np.random.default_rng(0), start=start
     )
@@ -231,3 +234,87 @@ def test_fallback_without_a_command(fallback: str) -> None:
         assert (first.translation_m, first.rotation_rad) == (tm, 0.0)  # the start step
     else:
         assert (first.translation_m, first.rotation_rad) == (0.0, rm)
+
+
+def test_the_simulators_pipeline_is_analyzes_ground_rule() -> None:
+    # one method for analyze and simulate: the simulator overrides speeds, weights and
+    # tolerances, not how the ground is chosen, nor the flow and its confidence
+    from vpcli.config import PipelineParams
+    from vpcli.sim.loop import SIM_OVERRIDES
+
+    sim, analyze = sim_pipeline_params(), PipelineParams()
+    assert not [k for k in SIM_OVERRIDES if k.split(".")[0] in ("ground", "flow", "confidence")]
+    assert sim.ground == analyze.ground and sim.flow == analyze.flow
+    assert sim.confidence == analyze.confidence
+    assert sim.plane.min_fraction == analyze.plane.min_fraction
+
+
+def wall_ahead_frames(distance_m: float) -> list[Any]:
+    """Three frames 0.05 m apart driving head-on at a wall, the last ``distance_m`` from it."""
+    from vpcli.sim.render import Renderer
+
+    occ = np.zeros((100, 100), bool)
+    occ[:, 80:] = True  # a wall across the way at x = 4 m
+    env = EnvMap(
+        name="wall",
+        occupied=occ,
+        metres_per_pixel=MPP,
+        start=Pose(1.0, 2.5, 0.0),
+        camera=CameraParams(),
+    )
+    renderer = Renderer(env)
+    x = 4.0 - distance_m
+    return [renderer.render(Pose(x - d, 2.5, 0.0)) for d in (0.1, 0.05, 0.0)]
+
+
+@pytest.mark.parametrize("distance_m", [0.7, 0.6])
+def test_a_wall_that_fills_half_the_view_is_not_the_floor(distance_m: float) -> None:
+    # the paper's largest plane is the wall here, and pushed the robot into it
+    import cv2
+
+    from vpcli.core.pipeline import Pipeline
+    from vpcli.sim.render import camera_intrinsics
+
+    frames = wall_ahead_frames(distance_m)
+    pipeline = Pipeline(
+        sim_pipeline_params(), layers=True, intrinsics=camera_intrinsics(CameraParams())
+    )
+    results = [pipeline.step(f.image, frame_index=i, timestamp_ns=i) for i, f in enumerate(frames)]
+    result = results[-1]
+    assert result is not None and result.layers is not None
+    truth = frames[-1].floor_mask
+    floor = cv2.resize(truth, (160, 120), interpolation=cv2.INTER_AREA) > 127
+    assert floor.mean() < 0.55  # the wall covers about half of the view or more
+    plane = result.layers.dominant_plane > 0
+    assert (plane & floor).sum() / floor.sum() > 0.9
+    assert (plane & ~floor).sum() / (~floor).sum() < 0.4
+    # the force points backwards: the robot turns in place instead of driving on
+    assert abs(result.command.theta_rad) > math.pi / 2
+
+
+def test_the_simulator_knows_its_camera() -> None:
+    # with the rendered camera's intrinsics the pipeline measures the ground's normal:
+    # the camera's pitch over the floor (28 degrees) comes out of the fitted homography
+    env = open_room()
+    steps = list(run(env, SimParams(steps=8), sim_pipeline_params(), rng=np.random.default_rng(0)))
+    pitches = [s.result.camera_pitch_rad for s in steps if s.result is not None]
+    assert len(pitches) == 7
+    assert all(p is not None and abs(math.degrees(p) - 28.0) < 3.0 for p in pitches)
+
+
+def test_without_a_command_the_robot_rotates_by_default() -> None:
+    # keeping the last command drove on into a wall that hid the floor (docs/simulate.md)
+    env = EnvMap(
+        name="sky",
+        occupied=np.zeros((200, 200), bool),
+        metres_per_pixel=0.5,
+        start=Pose(50.0, 50.0, 0.0),
+        camera=CameraParams(pitch_deg=-30.0),
+    )
+    params = sim_pipeline_params()
+    recs = run_records(env, SimParams(steps=3), params, rng=np.random.default_rng(0))
+    assert recs[1].status in ("no_plane", "no_motion")
+    assert (recs[1].translation_m, recs[1].rotation_rad) == (
+        0.0,
+        params.control.max_rotation_rad,
+    )
