@@ -833,7 +833,28 @@ class SimParams:
     fallback: Fallback = param(
         "rotate",
         "Without a command (no plane / no motion): keep the last command, or rotate in place.",
+        doc="`rotate` turns on the spot by Rm in the direction of the last turn. It is the "
+        "default: a frame without a ground is mostly a wall close ahead, and keeping the last "
+        "command drove on into it (docs/simulate.md).",
         flag="--fallback",
+    )
+    fallback_creep: float = param(
+        0.1,
+        "With `fallback = rotate`, the share of Tm a probe step moves forward while it turns.",
+        doc="A turn on the spot has no parallax: every pixel fits its homography, no plane "
+        "normal follows from it, and with intrinsics the ground rule finds no ground in the "
+        "next pair either, so a robot that only turned would turn for ever. A tenth of Tm "
+        "(5 mm at 0.05 m) is enough parallax for the next pair to show the ground again.",
+        low=0.0,
+        high=1.0,
+    )
+    fallback_probe_every: int = param(
+        5,
+        "With `fallback = rotate`, every this many steps in a row without a command is a probe.",
+        doc="The other steps turn on the spot (T = 0), so a robot that faces an obstacle too "
+        "close to show the floor turns away from it instead of creeping on into it.",
+        low=1,
+        high=1_000_000,
     )
     allow_reverse: bool = param(
         False,

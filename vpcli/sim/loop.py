@@ -146,6 +146,7 @@ def run(
     pose = start or env.start
     last_t, last_r, last_theta = sim.start_translation_m, 0.0, 0.0
     rm = params.control.max_rotation_rad
+    misses = 0  # steps in a row without a command
     for k in range(sim.steps):
         frame = renderer.render(pose)
         result = pipeline.step(
@@ -154,6 +155,8 @@ def run(
             timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
             plane_hook=hook,
         )
+        if result is None or result.status is Status.OK:
+            misses = 0
         if result is None:
             status = "start"
             t_cmd, r_cmd, theta = sim.start_translation_m, 0.0, 0.0
@@ -164,7 +167,12 @@ def run(
         else:
             status = result.status.value
             if sim.fallback == "rotate":
-                t_cmd, r_cmd, theta = 0.0, math.copysign(rm, last_r or 1.0), last_theta
+                # turn on the spot; every few steps a probe creeps forward, since a pure
+                # rotation shows no plane (no parallax) and the robot would turn for ever
+                misses += 1
+                probe = misses % sim.fallback_probe_every == 0
+                t_cmd = sim.fallback_creep * params.control.max_translation_m if probe else 0.0
+                r_cmd, theta = math.copysign(rm, last_r or 1.0), last_theta
             else:
                 t_cmd, r_cmd, theta = last_t, last_r, last_theta
         if not sim.allow_reverse:
