@@ -318,3 +318,44 @@ def test_without_a_command_the_robot_rotates_by_default() -> None:
         0.0,
         params.control.max_rotation_rad,
     )
+
+
+def test_the_rotate_fallback_probes_forward_every_few_steps() -> None:
+    # a turn on the spot has no parallax, so no ground: every fifth step without a command
+    # also creeps forward by a tenth of Tm
+    env = EnvMap(
+        name="sky",
+        occupied=np.zeros((200, 200), bool),
+        metres_per_pixel=0.5,
+        start=Pose(50.0, 50.0, 0.0),
+        camera=CameraParams(pitch_deg=-30.0),
+    )
+    params = sim_pipeline_params()
+    tm = params.control.max_translation_m
+    recs = run_records(env, SimParams(steps=12), params, rng=np.random.default_rng(0))
+    assert all(r.status in ("no_plane", "no_motion") for r in recs[1:])
+    probes = [r.step for r in recs[1:] if r.translation_m > 0]
+    assert probes == [5, 10]
+    assert all(r.translation_m == pytest.approx(0.1 * tm) for r in recs if r.step in probes)
+
+
+@pytest.mark.parametrize(
+    ("sim", "moves_on"),
+    [
+        (SimParams(steps=150), True),
+        (SimParams(steps=150, fallback_creep=0.0), False),  # turns on the spot for ever
+    ],
+)
+def test_facing_a_wall_too_close_to_see_the_floor(sim: SimParams, moves_on: bool) -> None:
+    # 0.5 m from the corridor's wall, facing it: the wall hides the floor of the ground
+    # region, so there is no ground; the robot turns away from it and drives on
+    recs = run_records(
+        corridor(None),
+        sim,
+        sim_pipeline_params(),
+        rng=np.random.default_rng(0),
+        start=Pose(3.0, 2.3, math.pi / 2),
+    )
+    assert recs[1].status == "no_plane"
+    assert not recs[-1].collided
+    assert (trial_result(0, 0, recs, 0.1).distance_m > 1.5) is moves_on
