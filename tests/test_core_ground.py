@@ -244,3 +244,73 @@ def test_what_stands_between_the_ground_and_its_vanishing_line_repels() -> None:
     beyond = layers.grid_y_px < true_horizon(10.0) - 16
     assert float(size[at_edge].mean()) > 1.0
     assert float(size[beyond].max()) < 0.05
+
+
+CAMERA = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+
+
+def yaw_homography(yaw_rad: float) -> np.ndarray:
+    """Return the backward homography of the plane at infinity for a turn (K R K^-1)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.asarray(np.linalg.inv(CAMERA @ rot @ np.linalg.inv(CAMERA)))
+
+
+def grid_points() -> np.ndarray:
+    ys, xs = np.mgrid[130:240:8, 4:320:8]
+    return np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)
+
+
+def test_a_turn_has_no_translational_parallax() -> None:
+    from vpcli.core.ground import horizon_and_normal, parallax_px, planar_residual
+
+    pts = grid_points()
+    # the floor turning while moving: the rotation is taken out, the translation stays
+    turning, straight = floor_homography(0.03, 10.0), floor_homography(0.0, 10.0)
+    _, _, rotation = horizon_and_normal(turning, CAMERA, pts)
+    assert rotation is not None
+    _, flow = planar_residual(turning, pts, pts)
+    _, translation = planar_residual(straight, pts, pts)
+    parallax = parallax_px(turning, CAMERA, rotation, pts)
+    assert float(np.median(flow - translation)) > 5.0  # the turn adds about 9 px
+    assert np.allclose(parallax, translation, atol=0.1 * float(translation.max()))
+    # the plane at infinity in the same turn: every pixel moves, none by translation
+    far = yaw_homography(0.03)
+    _, far_flow = planar_residual(far, pts, pts)
+    assert float(far_flow.min()) > 5.0
+    assert float(parallax_px(far, CAMERA, rotation, pts).max()) < 0.5
+
+
+def turning_floor_frames(n: int, pitch_deg: float, yaw_rad: float) -> list[np.ndarray]:
+    """Frames of a floor in perspective under a far background, the camera turning.
+
+    The floor moves by ``floor_homography(yaw)``; the background above the floor's horizon
+    is at infinity and moves by the turn alone, several pixels a frame.
+    """
+    back, far = floor_homography(yaw_rad, pitch_deg), yaw_homography(yaw_rad)
+    horizon = int(np.floor(true_horizon(pitch_deg)))
+    sky, frame = texture(240, 320, seed=31), texture(240, 320, seed=32)
+    frames = []
+    for _ in range(n):
+        image = frame.copy()
+        image[: horizon + 1] = sky[: horizon + 1]
+        frames.append(image)
+        warp = {"flags": cv2.WARP_INVERSE_MAP, "borderMode": cv2.BORDER_REFLECT}
+        frame = cv2.warpPerspective(frame, back, (320, 240), **warp)
+        sky = cv2.warpPerspective(sky, far, (320, 240), **warp)
+    return frames
+
+
+def test_in_a_turn_the_background_is_not_ground() -> None:
+    pitch = 10.0
+    frames = turning_floor_frames(6, pitch, 0.03)
+    horizon = true_horizon(pitch)  # row 67
+    on = run(frames, FULL)[-1]
+    off = run(frames, FULL.with_overrides({"ground.translational_parallax": False}))[-1]
+    assert on.layers is not None and off.layers is not None and on.status is Status.OK
+    # the background just above the floor's horizon, within the vanishing line's margin,
+    # moves by the turn alone: judged by its whole flow it tells, and lifts the horizon
+    band = slice(int(horizon - FULL.ground.vanishing_line_margin * 240) + 2, int(horizon) - 2)
+    assert (off.layers.dominant_plane[band] > 0).mean() > 0.5
+    assert (on.layers.dominant_plane[band] > 0).mean() < 0.1
+    assert (on.layers.dominant_plane[int(horizon) + 60 :] > 0).mean() > 0.9

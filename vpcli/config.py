@@ -338,10 +338,10 @@ class GroundParams(_Section):
         high=10.0,
     )
     min_parallax_px: float = param(
-        1.0,
+        0.6,
         "Least planar flow of a telling inlier (at the reference width).",
         doc="Near the focus of expansion every flow is small and any surface passes the "
-        "tolerance test.",
+        "tolerance test. Its translational part with `translational_parallax`.",
         unit="px",
         low=0.0,
         high=1e3,
@@ -351,6 +351,14 @@ class GroundParams(_Section):
         "Also at least this share of the median planar flow in the ground region (0 = off).",
         low=0.0,
         high=10.0,
+    )
+    translational_parallax: bool = param(
+        True,
+        "Judge telling inliers by the translational part of the planar flow.",
+        doc="The planar flow less the flow the camera's rotation alone would give, from the "
+        "decomposition of the homography (given or nominal intrinsics). In a turn every "
+        "pixel moves, near or far, and any surface passes the tolerance test; only the "
+        "translational part tells a wall from the floor. Off: the whole planar flow.",
     )
     normal: bool = param(
         True,

@@ -17,8 +17,9 @@ are left) and the ground is chosen by evidence:
   the ground's normal lies near the camera's down axis; with nominal intrinsics only its
   lateral part is checked (a facade beside the road is not ground), with given intrinsics
   its whole tilt (a wall ahead is not ground either);
-- **telling inliers**: rows above the highest trusted inlier that moves enough to tell
-  planes apart (``min_parallax_px``) and is connected to the ground region
+- **telling inliers**: rows above the highest trusted inlier whose planar flow less the
+  camera's rotation (parallax_px) is large enough to tell planes apart (``min_parallax_px``;
+  in a turn every pixel moves, near or far) and is connected to the ground region
   (connected_top) are not ground: far objects near the focus of expansion pass any
   tolerance test. This is the horizon the pipeline cuts at.
 
@@ -138,47 +139,63 @@ def refit(matrix: F64, samples: Samples, keep: BoolArray, plane: PlaneParams) ->
 
 def horizon_and_normal(
     matrix: F64, camera: F64, points: FloatArray
-) -> tuple[F64 | None, F64 | None]:
-    """Return the plane's vanishing line (a, b, c) and normal from its homography.
+) -> tuple[F64 | None, F64 | None, F64 | None]:
+    """Return the plane's vanishing line (a, b, c), normal and the camera's rotation.
 
     The line is scaled so that a x + b y + c is the signed distance in pixels, positive on
     the side where the plane is seen (the side of most of ``points``, the plane's inlier
     pixels). The normal is in the camera frame (x right, y down, z forward), pointing from
     the camera to the plane. Of the decompositions (``cv2.decomposeHomographyMat``) those
     that put most of the points behind the camera are dropped, and of the rest the one whose
-    normal is nearest the camera's down axis is taken. None when the motion is too small to
-    decompose.
+    normal is nearest the camera's down axis is taken; the rotation is that solution's.
+    None when the motion is too small to decompose.
     """
     det = float(np.linalg.det(matrix))
     if not math.isfinite(det) or det <= 0.0:
-        return None, None
+        return None, None, None
     unit = matrix / np.cbrt(det)
     if np.abs(unit - np.eye(3)).max() < 1e-6:
-        return None, None
+        return None, None, None
     try:
-        _, _rs, _ts, normals = cv2.decomposeHomographyMat(unit, camera)
+        _, rotations, _ts, normals = cv2.decomposeHomographyMat(unit, camera)
     except cv2.error:
-        return None, None
+        return None, None, None
     k_inv = np.linalg.inv(camera)
     pts = np.concatenate([points.astype(np.float64), np.ones((len(points), 1))], axis=1)
-    best: tuple[float, F64, F64] | None = None
-    for n in normals:
+    best: tuple[float, F64, F64, F64] | None = None
+    for r, n in zip(rotations, normals, strict=True):
         normal = np.asarray(n, np.float64).reshape(3)
-        if not np.all(np.isfinite(normal)):  # OpenCV returns NaN for some exact inputs
-            continue
+        rotation = np.asarray(r, np.float64)
+        if not (np.all(np.isfinite(normal)) and np.all(np.isfinite(rotation))):
+            continue  # OpenCV returns NaN for some exact inputs
         line = k_inv.T @ normal  # in the image the homography maps from
         if len(pts) and float(np.mean(pts @ line > 0)) < 0.5:
             continue
         down = normal[1]
         if best is None or down > best[0]:
-            best = (down, line, normal)
+            best = (down, line, normal, rotation)
     if best is None:
-        return None, None
-    _, line, normal = best
+        return None, None, None
+    _, line, normal, rotation = best
     norm = math.hypot(line[0], line[1])
+    unit_normal = normal / np.linalg.norm(normal)
     if norm == 0.0 or not math.isfinite(norm):
-        return None, normal / np.linalg.norm(normal)
-    return line / norm, normal / np.linalg.norm(normal)
+        return None, unit_normal, rotation
+    return line / norm, unit_normal, rotation
+
+
+def parallax_px(matrix: F64, camera: F64, rotation: F64, points: FloatArray) -> FloatArray:
+    """Return the translational part of a planar motion at the points, in pixels.
+
+    The plane's flow less the flow the camera's rotation alone would give (the homography
+    of the plane at infinity, K R K^-1): only this part tells a plane from what lies in
+    front of or behind it. A turn moves every pixel, near or far, by about the same amount.
+    """
+    at_infinity = camera @ rotation @ np.linalg.inv(camera)
+    moved = _apply(matrix, points)
+    turned = _apply(at_infinity, points)
+    out = np.hypot(*(moved - turned).T)
+    return np.asarray(np.nan_to_num(out, nan=0.0, posinf=0.0), np.float32)
 
 
 def horizon_row(matrix: F64, *, column_px: float, centre_row_px: float) -> float | None:
@@ -229,9 +246,15 @@ def _evaluate(
     good = inl & samples.trusted
     scale = tolerance_px / plane.tolerance_px if plane.tolerance_px > 0 else 1.0
     in_region = good & samples.region
-    region_flow = float(np.median(mag[in_region])) if bool(in_region.any()) else 0.0
+    normal = rotation = None
+    if ground.normal or ground.translational_parallax:
+        _, normal, rotation = horizon_and_normal(matrix, camera, samples.src[good])
+    moving = mag
+    if ground.translational_parallax and rotation is not None:
+        moving = parallax_px(matrix, camera, rotation, samples.src)
+    region_flow = float(np.median(moving[in_region])) if bool(in_region.any()) else 0.0
     least = max(ground.min_parallax_px * scale, ground.min_parallax_rel * region_flow)
-    telling = good & (mag >= least)
+    telling = good & (moving >= least)
     top = connected_top(
         samples.src[telling, 1], start_px=float(samples.src[samples.region, 1].min(initial=np.inf))
     )
@@ -245,7 +268,6 @@ def _evaluate(
         now, _ = planar_residual(matrix, pts, _apply(prior, pts))
         _, mag_prior = planar_residual(prior, pts, pts)
         agrees = bool(np.median(now) < ground.continuity_tolerance_rel * np.median(mag_prior) + 1.0)
-    normal = None
     row = None
     valid, reason = True, ""
     if ground.horizon:
@@ -257,9 +279,7 @@ def _evaluate(
             below = samples.src[samples.region][:, 1] > row
             if float(np.mean(below)) < 0.1:
                 valid, reason = False, "ground region beyond its horizon"
-    if ground.normal:
-        _, normal = horizon_and_normal(matrix, camera, samples.src[good])
-    if valid and normal is not None:
+    if valid and ground.normal and normal is not None:
         if has_intrinsics:
             tilt = math.degrees(math.acos(min(1.0, abs(float(normal[1])))))
         else:  # a nominal camera gives the normal's lateral part, not its pitch
