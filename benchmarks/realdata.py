@@ -309,10 +309,11 @@ def markdown(results: dict[str, dict[str, ClipResult]], command: str, pictures: 
         "",
         f"Produced by `{command}` on {time.strftime('%Y-%m-%d')}; machine: {machine()}.",
         "The clips are in `../shared/realdata/` (see its README). They are not a held-out set:",
-        "the CamVid frames chose the prewarp thresholds, the settled-support share and the",
-        "vanishing-line margin (docs/method.md), and the ground finder's earlier defaults were",
-        "set while looking at all three clips, so these figures are optimistic; held-out",
-        "sequences are measured outside the repository.",
+        "the CamVid frames chose the prewarp thresholds, the settled-support share, the",
+        "vanishing-line margin and `ground.min_parallax_px` (docs/method.md), the rotation-free",
+        "parallax of the telling inliers was found by looking at OpenBot frames in a turn, and",
+        "the ground finder's earlier defaults were set while looking at all three clips, so",
+        "these figures are optimistic; held-out sequences are measured outside the repository.",
         "",
         "| setting | CamVid IoU ground | CamVid IoU road | CamVid ok | dashcam lane plane "
         "| dashcam sky plane | dashcam ok | OpenBot lower half plane | OpenBot top rows plane "
