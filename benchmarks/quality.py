@@ -43,6 +43,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from vpcli.config import PipelineParams  # noqa: E402
+from vpcli.core.camera import CameraIntrinsics  # noqa: E402
 from vpcli.core.metrics import score_frame  # noqa: E402
 from vpcli.core.pipeline import Pipeline  # noqa: E402
 from vpcli.core.records import Status  # noqa: E402
@@ -56,7 +57,7 @@ from vpcli.sim.maps import (  # noqa: E402
     clearance_map,
     load_map,
 )
-from vpcli.sim.render import Renderer  # noqa: E402
+from vpcli.sim.render import Renderer, camera_intrinsics  # noqa: E402
 from vpcli.sim.textures import TextureSpec  # noqa: E402
 from vpcli.sim.trials import run_trial, summarise  # noqa: E402
 
@@ -120,6 +121,8 @@ class Scene:
     """Per frame: the share of the view that is floor in the truth."""
     sky_fraction: list[float] = field(default_factory=list)
     mover_fraction: list[float] = field(default_factory=list)
+    intrinsics: CameraIntrinsics | None = None
+    """The rendering camera's pinhole intrinsics (what ``--camera`` would give)."""
     new: bool = False
     """One of the scenes added with issue 9 (the others are the first seven)."""
 
@@ -428,6 +431,7 @@ def render_scene(spec: SceneSpec, frames: int) -> Scene:
         floor_fraction=floor_fraction,
         sky_fraction=sky_fraction,
         mover_fraction=mover_fraction,
+        intrinsics=camera_intrinsics(renderer.camera),
         new=spec.new,
     )
 
@@ -451,9 +455,12 @@ class SceneResult:
     """Per analysed frame (``iou_frames``): the IoU of the plane against the truth."""
 
 
-def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
-    """Run the pipeline over a scene; score IoU per frame and the turn where it is clear."""
-    pipeline = Pipeline(params, layers=True)
+def run_setting(params: PipelineParams, scene: Scene, *, intrinsics: bool = False) -> SceneResult:
+    """Run the pipeline over a scene; score IoU per frame and the turn where it is clear.
+
+    ``intrinsics``: give the pipeline the rendering camera's intrinsics, as ``--camera``.
+    """
+    pipeline = Pipeline(params, layers=True, intrinsics=scene.intrinsics if intrinsics else None)
     ious: list[float] = []
     iou_frames: list[int] = []
     no_plane = turn_frames = turn_right = 0
@@ -493,6 +500,11 @@ def run_setting(params: PipelineParams, scene: Scene) -> SceneResult:
     )
 
 
+WITH_INTRINSICS = "intrinsics"
+"""Not a parameter: a setting with this key set runs with the rendering camera's intrinsics."""
+WITH_INTRINSICS_SETTING = "defaults + intrinsics (--camera)"
+
+
 def settings() -> dict[str, dict[str, object]]:
     """Return the settings compared: defaults, each model x flow, the paper's method."""
     out: dict[str, dict[str, object]] = {"defaults": {}}
@@ -504,6 +516,7 @@ def settings() -> dict[str, dict[str, object]]:
         "plane.fill_unseen": False,
     }
     out["defaults at scale 1"] = {"frames.scale": 1.0}
+    out[WITH_INTRINSICS_SETTING] = {WITH_INTRINSICS: True}
     for model in MODELS:
         for flow, overrides in FLOWS.items():
             out[f"{model} + {flow}"] = {**overrides, "plane.model": model}
@@ -672,8 +685,10 @@ def evaluate_settings(
     """Run every setting over every scene; return one row per setting."""
     rows = []
     for name, overrides in table.items():
-        params = (base or PipelineParams()).with_overrides(overrides)
-        per_scene = [run_setting(params, s) for s in scenes]
+        given = {k: v for k, v in overrides.items() if k != WITH_INTRINSICS}
+        params = (base or PipelineParams()).with_overrides(given)
+        known = bool(overrides.get(WITH_INTRINSICS, False))
+        per_scene = [run_setting(params, s, intrinsics=known) for s in scenes]
         step_s = [t for r in per_scene for t in r.step_s]
         median_s = float(np.median(step_s)) if step_s else 0.0
         turn_frames = sum(r.turn_frames for r in per_scene)

@@ -314,3 +314,51 @@ def test_in_a_turn_the_background_is_not_ground() -> None:
     assert (off.layers.dominant_plane[band] > 0).mean() > 0.5
     assert (on.layers.dominant_plane[band] > 0).mean() < 0.1
     assert (on.layers.dominant_plane[int(horizon) + 60 :] > 0).mean() > 0.9
+
+
+def plane_frames(normal: np.ndarray, distance_m: float, pitch_deg: float, n: int) -> list:
+    """320x240 frames of one textured plane, the camera pitched down driving forward 4 cm."""
+    phi = np.radians(pitch_deg)
+    forward = np.array([0.0, -np.sin(phi), np.cos(phi)])  # the world's forward, camera frame
+    h_fwd = CAMERA @ (np.eye(3) + np.outer(-0.04 * forward, normal) / distance_m)
+    back = np.linalg.inv(h_fwd @ np.linalg.inv(CAMERA))
+    frame = texture(240, 320, seed=41)
+    frames = []
+    for _ in range(n):
+        frames.append(frame)
+        frame = cv2.warpPerspective(
+            frame, back, (320, 240), flags=cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REFLECT
+        )
+    return frames
+
+
+def with_intrinsics(frames: list, params: PipelineParams) -> list:
+    from vpcli.core.camera import CameraIntrinsics
+
+    pipeline = Pipeline(
+        params, layers=True, intrinsics=CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
+    )
+    out = [pipeline.step(f, frame_index=k, timestamp_ns=k) for k, f in enumerate(frames)]
+    return [r for r in out if r is not None]
+
+
+def test_with_intrinsics_a_steeply_pitched_camera_keeps_its_floor() -> None:
+    phi = np.radians(40.0)  # the floor's normal, 40 deg from the camera's down axis
+    floor = plane_frames(np.array([0.0, np.cos(phi), np.sin(phi)]), 0.4, 40.0, 4)
+    kept = with_intrinsics(floor, FULL)[-1]
+    assert kept.status is Status.OK and kept.layers is not None
+    assert (kept.layers.dominant_plane > 0).mean() > 0.9
+    assert kept.ground_normal is not None and kept.ground_normal[1] < -0.7
+    # the tilt allowed before, 40 deg, had no room for the estimate's error
+    strict = with_intrinsics(floor, FULL.with_overrides({"ground.max_tilt_deg": 39.0}))[-1]
+    assert strict.status is Status.NO_PLANE
+
+
+def test_with_intrinsics_a_wall_ahead_is_not_ground() -> None:
+    phi = np.radians(20.0)  # a wall 1.5 m ahead: its normal 70 deg from the camera's down axis
+    wall = plane_frames(np.array([0.0, -np.sin(phi), np.cos(phi)]), 1.5, 20.0, 4)
+    results = with_intrinsics(wall, FULL)
+    assert all(r.status is Status.NO_PLANE for r in results)
+    # without the normal check the wall is taken for the ground
+    taken = with_intrinsics(wall, FULL.with_overrides({"ground.normal": False}))
+    assert taken[-1].status is Status.OK

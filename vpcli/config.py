@@ -362,14 +362,28 @@ class GroundParams(_Section):
     )
     normal: bool = param(
         True,
-        "The ground's normal lies within `max_tilt_deg` of the camera's down axis.",
+        "The ground's normal lies near the camera's down axis.",
         doc="From the decomposition of its homography: with intrinsics (`--camera`, "
-        "`--calibration`, a log's CameraInfo) its whole tilt, without them its lateral part "
-        "only (nominal intrinsics: a facade beside the road is rejected, a wall ahead is not).",
+        "`--calibration`, a log's CameraInfo) its whole tilt, within `max_tilt_deg`; without "
+        "them its lateral part, within `max_lateral_tilt_deg` (nominal intrinsics: a facade "
+        "beside the road is rejected, a wall ahead is not).",
     )
     max_tilt_deg: float = param(
+        45.0,
+        "With intrinsics: the largest tilt of the ground's normal from the camera's down axis.",
+        doc="A camera pitched down by p sees the floor's normal p and a wall's 90 - p from "
+        "its down axis: 45 tells them apart for any pitch below 45 deg (at 40, a camera "
+        "pitched 40 deg lost its floor).",
+        unit="deg",
+        low=0.0,
+        high=90.0,
+    )
+    max_lateral_tilt_deg: float = param(
         40.0,
-        "The largest tilt of the ground's normal from the camera's down axis.",
+        "Without intrinsics: the largest sideways tilt of the ground's normal.",
+        doc="Its lateral part from the nominal intrinsics' decomposition: a facade beside "
+        "the road is tilted about 90 deg sideways. (45 gave the same IoU on the real clips "
+        "but made the dashcam's plane fraction more sensitive to JPEG noise.)",
         unit="deg",
         low=0.0,
         high=90.0,

@@ -282,9 +282,11 @@ def _evaluate(
     if valid and ground.normal and normal is not None:
         if has_intrinsics:
             tilt = math.degrees(math.acos(min(1.0, abs(float(normal[1])))))
+            most = ground.max_tilt_deg
         else:  # a nominal camera gives the normal's lateral part, not its pitch
             tilt = math.degrees(math.asin(min(1.0, abs(float(normal[0])))))
-        if tilt > ground.max_tilt_deg:
+            most = ground.max_lateral_tilt_deg
+        if tilt > most:
             valid, reason = False, f"normal {tilt:.0f} deg from the camera's down axis"
     fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
     return Candidate(fit, origin, support, n_region, share, agrees, row, top, normal, valid, reason)
