@@ -25,6 +25,7 @@ import json
 import math
 import os
 import platform
+import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -597,11 +598,11 @@ def draw_chart(points: Sequence[tuple[str, float, float, float]]) -> Figure:
             color=colours[i],
         )
         handles.append(Line2D([], [], color=colours[i], marker="o", lw=2, label=f"{i + 1}  {name}"))
-    ax.axhline(0.90, color="#2e7d32", lw=1, ls="--", zorder=1)
-    ax.axhline(0.75, color="#e65100", lw=1, ls=":", zorder=1)
+    ax.axhline(0.92, color="#2e7d32", lw=1, ls="--", zorder=1)
+    ax.axhline(0.85, color="#e65100", lw=1, ls=":", zorder=1)
     handles += [
-        Line2D([], [], color="#2e7d32", ls="--", label="target for the mean IoU, 0.90"),
-        Line2D([], [], color="#e65100", ls=":", label="target for the worst scene, 0.75"),
+        Line2D([], [], color="#2e7d32", ls="--", label="target for the mean IoU (issue 9), 0.92"),
+        Line2D([], [], color="#e65100", ls=":", label="target for the worst scene (issue 9), 0.85"),
     ]
     ax.set_xscale("log")
     ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 4.0, 5.0, 7.0)))
@@ -973,7 +974,8 @@ def main(argv: list[str] | None = None) -> int:
         loop_rows = []
     else:
         loop_rows = closed_loop(maps, trials=trials, steps=steps, error=args.error)
-    command = "python benchmarks/quality.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    given = argv if argv is not None else sys.argv[1:]
+    command = "python benchmarks/quality.py " + shlex.join(given)
     args.out.mkdir(parents=True, exist_ok=True)
     note = ""
     if args.loop_from:

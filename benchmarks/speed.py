@@ -27,6 +27,7 @@ import contextlib
 import math
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -714,7 +715,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.only_batch:
         return only_batch(args, argv)
-    command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python benchmarks/speed.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     started = machine()
     import vpcli
 
@@ -779,7 +780,7 @@ def only_batch(args: argparse.Namespace, argv: list[str] | None) -> int:
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    command = "python benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python benchmarks/speed.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     text = batch_section(args, log)
     text = text.replace(
         "## `vpcli batch`: scaling on this machine\n",
