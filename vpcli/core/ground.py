@@ -119,21 +119,21 @@ def inliers_of(
     return np.asarray(res < tolerance_px + tolerance_rel * mag)
 
 
-def refit(matrix: F64, samples: Samples, keep: BoolArray, plane: PlaneParams) -> F64:
-    """Return the least-squares homography (or affine motion) on the given samples."""
+def refit(samples: Samples, keep: BoolArray, plane: PlaneParams) -> F64 | None:
+    """Return the least-squares homography (or affine motion) on the given samples, or None."""
     src, dst = samples.src[keep], samples.dst[keep]
     if len(src) < 8:
-        return matrix
+        return None
     if plane.model == "affine":
         m, _ = cv2.estimateAffine2D(src, dst, method=cv2.LMEDS)
         if m is None:
-            return matrix
+            return None
         out = np.eye(3)
         out[:2] = m
         return out
     m, _ = cv2.findHomography(src, dst, 0)
     if m is None or not np.all(np.isfinite(m)):
-        return matrix
+        return None
     return np.asarray(m, np.float64)
 
 
@@ -352,13 +352,25 @@ def candidates(
         "has_intrinsics": has_intrinsics,
     }
 
+    fits: dict[bytes, F64 | None] = {}
+
     def grow(matrix: F64) -> F64:
-        """Refit on every trusted sample the motion explains, twice."""
+        """Refit on every trusted sample the motion explains, twice.
+
+        The fits are kept by the set of samples they were made on: the region's and the
+        prior's candidates often grow to the same set, and a set that did not change in the
+        second round gives the same fit again.
+        """
         for _ in range(2):
             keep = samples.trusted & inliers_of(
                 matrix, samples, tolerance_px=tolerance_px, tolerance_rel=plane.tolerance_rel
             )
-            matrix = refit(matrix, samples, keep, plane)
+            key = keep.tobytes()
+            if key not in fits:
+                fits[key] = refit(samples, keep, plane)
+            fitted = fits[key]
+            if fitted is not None:
+                matrix = fitted
         return matrix
 
     trusted = samples.trusted
