@@ -338,10 +338,10 @@ class GroundParams(_Section):
         high=10.0,
     )
     min_parallax_px: float = param(
-        1.0,
+        0.6,
         "Least planar flow of a telling inlier (at the reference width).",
         doc="Near the focus of expansion every flow is small and any surface passes the "
-        "tolerance test.",
+        "tolerance test. Its translational part with `translational_parallax`.",
         unit="px",
         low=0.0,
         high=1e3,
@@ -352,16 +352,38 @@ class GroundParams(_Section):
         low=0.0,
         high=10.0,
     )
+    translational_parallax: bool = param(
+        True,
+        "Judge telling inliers by the translational part of the planar flow.",
+        doc="The planar flow less the flow the camera's rotation alone would give, from the "
+        "decomposition of the homography (given or nominal intrinsics). In a turn every "
+        "pixel moves, near or far, and any surface passes the tolerance test; only the "
+        "translational part tells a wall from the floor. Off: the whole planar flow.",
+    )
     normal: bool = param(
         True,
-        "The ground's normal lies within `max_tilt_deg` of the camera's down axis.",
+        "The ground's normal lies near the camera's down axis.",
         doc="From the decomposition of its homography: with intrinsics (`--camera`, "
-        "`--calibration`, a log's CameraInfo) its whole tilt, without them its lateral part "
-        "only (nominal intrinsics: a facade beside the road is rejected, a wall ahead is not).",
+        "`--calibration`, a log's CameraInfo) its whole tilt, within `max_tilt_deg`; without "
+        "them its lateral part, within `max_lateral_tilt_deg` (nominal intrinsics: a facade "
+        "beside the road is rejected, a wall ahead is not).",
     )
     max_tilt_deg: float = param(
+        45.0,
+        "With intrinsics: the largest tilt of the ground's normal from the camera's down axis.",
+        doc="A camera pitched down by p sees the floor's normal p and a wall's 90 - p from "
+        "its down axis: 45 tells them apart for any pitch below 45 deg (at 40, a camera "
+        "pitched 40 deg lost its floor).",
+        unit="deg",
+        low=0.0,
+        high=90.0,
+    )
+    max_lateral_tilt_deg: float = param(
         40.0,
-        "The largest tilt of the ground's normal from the camera's down axis.",
+        "Without intrinsics: the largest sideways tilt of the ground's normal.",
+        doc="Its lateral part from the nominal intrinsics' decomposition: a facade beside "
+        "the road is tilted about 90 deg sideways. (45 gave the same IoU on the real clips "
+        "but made the dashcam's plane fraction more sensitive to JPEG noise.)",
         unit="deg",
         low=0.0,
         high=90.0,
