@@ -855,7 +855,8 @@ class SimParams:
     fallback: Fallback = param(
         "rotate",
         "Without a command (no plane / no motion): keep the last command, or rotate in place.",
-        doc="`rotate` turns on the spot by Rm in the direction of the last turn. It is the "
+        doc="`rotate` turns on the spot by Rm in the direction of the last turn, every "
+        "`fallback_probe_every`-th step creeping forward by `fallback_creep` Tm. It is the "
         "default: a frame without a ground is mostly a wall close ahead, and keeping the last "
         "command drove on into it (docs/simulate.md).",
         flag="--fallback",
