@@ -194,7 +194,10 @@ def test_quality_chart_has_labelled_axes_and_a_legend_entry_per_setting() -> Non
     assert "IoU" in ax.get_ylabel()
     labels = legend_texts(ax)
     assert labels[:3] == ["1  defaults", "2  paper", "3  lk"]
-    assert any("0.90" in lab for lab in labels) and any("0.75" in lab for lab in labels)
+    # the target lines of issue 9 (mean IoU 0.92, worst scene 0.85), drawn and labelled
+    assert any("0.92" in lab for lab in labels) and any("0.85" in lab for lab in labels)
+    levels = sorted(round(float(line.get_ydata()[0]), 2) for line in ax.lines[-2:])
+    assert levels == [0.85, 0.92]
 
 
 def test_speed_chart_is_redrawn_from_its_report(tmp_path: Path) -> None:
