@@ -364,7 +364,7 @@ def test_with_intrinsics_a_wall_ahead_is_not_ground() -> None:
     assert taken[-1].status is Status.OK
 
 
-def test_a_pure_turn_has_a_rotation_but_no_normal() -> None:
+def test_a_pure_turn_has_a_rotation_and_no_horizon_without_a_warning() -> None:
     import warnings
 
     from vpcli.core.ground import horizon_and_normal
@@ -372,7 +372,10 @@ def test_a_pure_turn_has_a_rotation_but_no_normal() -> None:
     turn = np.asarray(np.linalg.inv(yaw_homography(0.03)))  # forward, as fitted
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the zero normal was divided by its length
-        line, normal, rotation = horizon_and_normal(turn, CAMERA, grid_points()[:0])
-    assert line is None and normal is None and rotation is not None
+        line, _, rotation = horizon_and_normal(turn, CAMERA, grid_points()[:0])
+        on_points = horizon_and_normal(turn, CAMERA, grid_points())
+    assert line is None and rotation is not None
     yaw = float(np.arctan2(rotation[0, 2], rotation[0, 0]))
     assert yaw == pytest.approx(0.03, abs=1e-6)
+    # with the plane's points given, a zero normal sees none of them: no solution
+    assert on_points == (None, None, None)

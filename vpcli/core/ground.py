@@ -148,7 +148,7 @@ def horizon_and_normal(
     the camera to the plane. Of the decompositions (``cv2.decomposeHomographyMat``) those
     that put most of the points behind the camera are dropped, and of the rest the one whose
     normal is nearest the camera's down axis is taken; the rotation is that solution's.
-    None when the motion is too small to decompose; a pure rotation gives only its rotation.
+    None when the motion is too small to decompose.
     """
     det = float(np.linalg.det(matrix))
     if not math.isfinite(det) or det <= 0.0:
@@ -163,15 +163,11 @@ def horizon_and_normal(
     k_inv = np.linalg.inv(camera)
     pts = np.concatenate([points.astype(np.float64), np.ones((len(points), 1))], axis=1)
     best: tuple[float, F64, F64, F64] | None = None
-    spin: F64 | None = None
     for r, n in zip(rotations, normals, strict=True):
         normal = np.asarray(n, np.float64).reshape(3)
         rotation = np.asarray(r, np.float64)
         if not (np.all(np.isfinite(normal)) and np.all(np.isfinite(rotation))):
             continue  # OpenCV returns NaN for some exact inputs
-        if float(np.linalg.norm(normal)) < 1e-12:
-            spin = rotation  # a pure rotation: no plane, no normal, but the turn is known
-            continue
         line = k_inv.T @ normal  # in the image the homography maps from
         if len(pts) and float(np.mean(pts @ line > 0)) < 0.5:
             continue
@@ -179,10 +175,13 @@ def horizon_and_normal(
         if best is None or down > best[0]:
             best = (down, line, normal, rotation)
     if best is None:
-        return None, None, spin
+        return None, None, None
     _, line, normal, rotation = best
     norm = math.hypot(line[0], line[1])
-    unit_normal = normal / np.linalg.norm(normal)
+    # a pure rotation's normal is zero (kept only when no points are given): it stays NaN,
+    # as before, without the warning (the closed-loop figures of docs/simulate.md)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit_normal = normal / np.linalg.norm(normal)
     if norm == 0.0 or not math.isfinite(norm):
         return None, unit_normal, rotation
     return line / norm, unit_normal, rotation
