@@ -214,16 +214,21 @@ def test_sample_maps_load() -> None:
         assert clearance_map(env).at(env.start.x_m, env.start.y_m) > 0.5
 
 
-@pytest.mark.parametrize("fallback", ["keep", "rotate"])
-def test_fallback_without_a_command(fallback: str) -> None:
-    # a camera pitched 30 degrees up sees only the far background: no flow from translation
-    env = EnvMap(
+def sky_only() -> EnvMap:
+    """An open map whose camera looks up at the sky: no floor in view, so no command."""
+    return EnvMap(
         name="sky",
         occupied=np.zeros((200, 200), bool),
         metres_per_pixel=0.5,
         start=Pose(50.0, 50.0, 0.0),
         camera=CameraParams(pitch_deg=-30.0),
     )
+
+
+@pytest.mark.parametrize("fallback", ["keep", "rotate"])
+def test_fallback_without_a_command(fallback: str) -> None:
+    # a camera pitched 30 degrees up sees only the far background: no flow from translation
+    env = sky_only()
     params = sim_pipeline_params()
     tm, rm = params.control.max_translation_m, params.control.max_rotation_rad
     sim = SimParams(steps=3, fallback=fallback)  # type: ignore[arg-type]
@@ -304,13 +309,7 @@ def test_the_simulator_knows_its_camera() -> None:
 
 def test_without_a_command_the_robot_rotates_by_default() -> None:
     # keeping the last command drove on into a wall that hid the floor (docs/simulate.md)
-    env = EnvMap(
-        name="sky",
-        occupied=np.zeros((200, 200), bool),
-        metres_per_pixel=0.5,
-        start=Pose(50.0, 50.0, 0.0),
-        camera=CameraParams(pitch_deg=-30.0),
-    )
+    env = sky_only()
     params = sim_pipeline_params()
     recs = run_records(env, SimParams(steps=3), params, rng=np.random.default_rng(0))
     assert recs[1].status in ("no_plane", "no_motion")
@@ -323,13 +322,7 @@ def test_without_a_command_the_robot_rotates_by_default() -> None:
 def test_the_rotate_fallback_probes_forward_every_few_steps() -> None:
     # a turn on the spot has no parallax, so no ground: every fifth step without a command
     # also creeps forward by a tenth of Tm
-    env = EnvMap(
-        name="sky",
-        occupied=np.zeros((200, 200), bool),
-        metres_per_pixel=0.5,
-        start=Pose(50.0, 50.0, 0.0),
-        camera=CameraParams(pitch_deg=-30.0),
-    )
+    env = sky_only()
     params = sim_pipeline_params()
     tm = params.control.max_translation_m
     recs = run_records(env, SimParams(steps=12), params, rng=np.random.default_rng(0))
