@@ -750,7 +750,12 @@ def markdown(
         "# Benchmarks",
         "",
         "Speed and memory: [benchmarks-speed.md](benchmarks-speed.md). Start-up time: "
-        "[benchmarks-startup.md](benchmarks-startup.md). This page: quality.",
+        "[benchmarks-startup.md](benchmarks-startup.md). What each piece of the ground "
+        "finder is worth, one switched off at a time: "
+        "[benchmarks-ablation.md](benchmarks-ablation.md). Closed-loop collision-free rates "
+        "(50 seeded trials of 500 steps per map, 20 % errors): "
+        "[simulate.md](simulate.md#closed-loop-at-500-steps-with-the-current-defaults). "
+        "This page: quality.",
         "",
         "## Quality of the dominant plane, turn direction, closed loop",
         "",
