@@ -497,6 +497,27 @@ class ControlParams(_Section):
         high=math.pi,
         flag="--rm",
     )
+    spot_turn_deg: float = param(
+        90.0,
+        "Above this |θ| the robot turns on the spot: T = 0, R = ±Rm towards the force.",
+        doc="180 is the paper's law (T = Tm cos θ < 0 backs up, R = Rm sin θ, which is "
+        "almost 0 for a force straight behind: a robot that cannot back up then stands "
+        "still, sees no flow in the next pair and drives off on the angle of noise). 90: a "
+        "force behind the robot turns it at full rate towards the force (docs/simulate.md).",
+        unit="deg",
+        low=0.0,
+        high=180.0,
+    )
+    force_speed_gain: float = param(
+        0.0,
+        "The simulator's robot scales T by min(1, gain |force| / reference); 0: off.",
+        doc="The reference is a running mean of the force's size after full steps of Tm, "
+        "so it does not depend on the resolution or the frame rate. 0 is the paper's law "
+        "(the angle only). Applied by `vpcli simulate`, which keeps the reference across "
+        "frames; analyze's T column is the per-frame law.",
+        low=0.0,
+        high=1e3,
+    )
     min_motion_px: float = param(
         0.05,
         "Below this median planar-flow magnitude T = R = 0.",
@@ -878,6 +899,13 @@ class SimParams:
         "close to show the floor turns away from it instead of creeping on into it.",
         low=1,
         high=1_000_000,
+    )
+    keep_spot_turn: bool = param(
+        True,
+        "A turn on the spot (control.spot_turn_deg) that follows one keeps its direction.",
+        doc="While the force points behind the robot its lateral sign is mostly noise (a "
+        "force straight behind, the plane error): without this the robot may turn back "
+        "towards the obstacle it was turning away from (docs/simulate.md).",
     )
     allow_reverse: bool = param(
         False,

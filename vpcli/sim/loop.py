@@ -16,6 +16,7 @@ import numpy as np
 from vpcli.config import PipelineParams
 from vpcli.config import SimParams as SimParams
 from vpcli.config import TrialParams as TrialParams
+from vpcli.core.control import ForceReference, governed, spot_turn
 from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8, Status
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
@@ -146,7 +147,10 @@ def run(
     pose = start or env.start
     last_t, last_r, last_theta = sim.start_translation_m, 0.0, 0.0
     rm = params.control.max_rotation_rad
-    misses = 0  # steps in a row without a command
+    tm = params.control.max_translation_m
+    reference = ForceReference()
+    misses = 0  # steps in a row turning on the spot (without a command or by the law)
+    spotted = False
     for k in range(sim.steps):
         frame = renderer.render(pose)
         result = pipeline.step(
@@ -155,15 +159,29 @@ def run(
             timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
             plane_hook=hook,
         )
-        if result is None or result.status is Status.OK:
-            misses = 0
+        turning = spotted  # the last step turned on the spot (the law's or the fallback's)
+        spotted = False
         if result is None:
+            misses = 0
             status = "start"
             t_cmd, r_cmd, theta = sim.start_translation_m, 0.0, 0.0
         elif result.status is Status.OK:
             status = result.status.value
-            cmd = result.command
+            reference = reference.update(result.command, last_t, tm)
+            cmd = governed(result.command, reference, params.control)
             t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
+            if sim.keep_spot_turn and spot_turn(cmd, params.control) and turning and last_r:
+                # the robot already turns on the spot and the force is still behind it: go on
+                # turning the same way (a force straight behind has the sign of noise)
+                r_cmd = math.copysign(rm, last_r)
+            spotted = spot_turn(cmd, params.control)
+            if spotted:
+                # a turn on the spot shows no parallax either: the same probes as below
+                misses += 1
+                if misses % sim.fallback_probe_every == 0:
+                    t_cmd = sim.fallback_creep * tm
+            else:
+                misses = 0
         else:
             status = result.status.value
             if sim.fallback == "rotate":
@@ -173,6 +191,7 @@ def run(
                 probe = misses % sim.fallback_probe_every == 0
                 t_cmd = sim.fallback_creep * params.control.max_translation_m if probe else 0.0
                 r_cmd, theta = math.copysign(rm, last_r or 1.0), last_theta
+                spotted = True
             else:
                 t_cmd, r_cmd, theta = last_t, last_r, last_theta
         if not sim.allow_reverse:
