@@ -402,3 +402,23 @@ def test_planes_read_back_from_a_ros2_mcap(ros2_run: Path) -> None:
     assert [t for t, _ in ros] == [t for t, _ in fox] and len(ros) == 11
     for (_, a), (_, b) in zip(ros, fox, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_field_points_are_encoded_as_protobuf_would() -> None:
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    from vpcli.sinks.mcap_log import point2_field
+
+    rng = np.random.default_rng(3)
+    pts = (rng.normal(0.0, 80.0, (600, 2))).astype(np.float32)
+    pts[:5] = [[0.0, 0.0], [-0.0, 1.5], [3.25, 0.0], [1e-30, -1e30], [319.5, 239.5]]
+    expected = PointsAnnotation(type=PointsAnnotation.Type.LINE_LIST, thickness=1.0)
+    expected.outline_color.r = 0.5
+    for x, y in pts.tolist():
+        expected.points.add(x=x, y=y)
+    merged = PointsAnnotation(type=PointsAnnotation.Type.LINE_LIST, thickness=1.0)
+    merged.outline_color.r = 0.5
+    merged.MergeFromString(point2_field(pts))
+    assert merged.SerializeToString() == expected.SerializeToString()
+    assert [[p.x, p.y] for p in merged.points] == pts.tolist()
+    assert point2_field(pts[:0]) == b""

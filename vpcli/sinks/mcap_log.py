@@ -106,6 +106,25 @@ def field_segments(layers: Layers, grid_step_px: int) -> dict[str, np.ndarray]:
     return {name: arrow_segments(origins, v) for name, v in vectors.items()}
 
 
+POINT2_FIELD = np.dtype(
+    [("tag", "u1"), ("size", "u1"), ("x_tag", "u1"), ("x", "<f8"), ("y_tag", "u1"), ("y", "<f8")]
+)
+"""One foxglove.Point2 (double x = 1, double y = 2) in field 3 of a PointsAnnotation, encoded."""
+
+
+def point2_field(points: np.ndarray) -> bytes:
+    """Return (N, 2) points as the wire bytes of PointsAnnotation's repeated ``points`` field.
+
+    Adding the points one by one through protobuf costs about 1 microsecond each (5 ms a
+    frame with the layers); merging these bytes gives the same message.
+    """
+    out = np.empty(len(points), POINT2_FIELD)
+    out["tag"], out["size"] = (3 << 3) | 2, POINT2_FIELD.itemsize - 2
+    out["x_tag"], out["y_tag"] = (1 << 3) | 1, (2 << 3) | 1
+    out["x"], out["y"] = points[:, 0], points[:, 1]
+    return out.tobytes()
+
+
 class McapSinkBase(PartFileWriter):
     """What both MCAP writers (Foxglove's encodings and ROS 2's) are given and keep."""
 
@@ -244,8 +263,7 @@ class McapSink(McapSinkBase):
         r, g, b, a = color
         points.outline_color.r, points.outline_color.g = r, g
         points.outline_color.b, points.outline_color.a = b, a
-        for x, y in segments.tolist():
-            points.points.add(x=x, y=y)
+        points.MergeFromString(point2_field(segments))
         msg = self._annotation_cls()
         msg.points.append(points)
         return bytes(msg.SerializeToString())
