@@ -132,19 +132,28 @@ class GroundPrediction:
         self.full_px = full_px
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Return the mapped coordinates of points (float32 arrays that broadcast together)."""
+        """Return the mapped coordinates of points (float32 arrays that broadcast together).
+
+        Row (H, 1) and column (1, W) coordinates give the whole grid at the cost of its
+        additions only: the products are taken before they broadcast.
+        """
         m = [[np.float32(v) for v in row] for row in self.matrix]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.float32(1.0) / (m[2][0] * x + m[2][1] * y + m[2][2])
-            dx = (m[0][0] * x + m[0][1] * y + m[0][2]) * inv
+            inv = np.add(m[2][0] * x, m[2][1] * y)
+            inv += m[2][2]
+            np.divide(np.float32(1.0), inv, out=inv)
+            dx = np.add(m[0][0] * x, m[0][1] * y)
+            dx += m[0][2]
+            dx *= inv
             dx -= x
-            dy = (m[1][0] * x + m[1][1] * y + m[1][2]) * inv
+            dy = np.add(m[1][0] * x, m[1][1] * y)
+            dy += m[1][2]
+            dy *= inv
             dy -= y
-        size = np.hypot(dx, dy)
+        weight = np.hypot(dx, dy, out=inv)
         if self.full_px <= self.start_px:
-            weight = (size > self.start_px).astype(np.float32)
+            weight = (weight > self.start_px).astype(np.float32)
         else:
-            weight = size
             weight -= np.float32(self.start_px)
             weight *= np.float32(1.0 / (self.full_px - self.start_px))
             np.clip(weight, 0.0, 1.0, out=weight)
@@ -159,7 +168,7 @@ class GroundPrediction:
         h, w = image.shape[:2]
         xs = np.arange(w, dtype=np.float32)[None, :]
         ys = np.arange(h, dtype=np.float32)[:, None]
-        mx, my = self(np.broadcast_to(xs, (h, w)), np.broadcast_to(ys, (h, w)))
+        mx, my = self(xs, ys)
         out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return np.asarray(out, np.uint8)
 
@@ -169,4 +178,7 @@ class GroundPrediction:
         xs = np.arange(w, dtype=np.float32)[None, :]
         ys = np.arange(h, dtype=np.float32)[:, None]
         mx, my = self(xs + residual[..., 0], ys + residual[..., 1])
-        return np.stack([mx - xs, my - ys], axis=-1).astype(np.float32)
+        out = np.empty((h, w, 2), np.float32)
+        np.subtract(mx, xs, out=out[..., 0])
+        np.subtract(my, ys, out=out[..., 1])
+        return out
