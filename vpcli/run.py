@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import signal
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -14,7 +16,7 @@ from types import FrameType
 from typing import Any, Protocol
 
 from vpcli.core.diagnosis import diagnose
-from vpcli.core.pipeline import Pipeline
+from vpcli.core.pipeline import PairStart, Pipeline
 from vpcli.core.records import FrameResult, Reason, Status
 from vpcli.errors import Interrupted, VpcliError
 from vpcli.sources.base import Frame, SourceStats
@@ -119,6 +121,78 @@ def stop_on_signals() -> Iterator[StopRequest]:
             signal.signal(s, h)
 
 
+FINISH_QUEUE_PAIRS = 2
+"""Begun pairs waiting for the finishing thread at most (each holds its frames and flow)."""
+
+_END = object()
+
+
+class Finisher:
+    """Finishes begun pairs and writes them to the sinks, in order, in a thread of its own.
+
+    The main thread begins the next pair (decode, flow, ground) while this one finishes the
+    last (dominant plane, potential, command) and writes it: the outputs are the same as
+    with ``Pipeline.step``, and both cores are used. An error of the thread is raised in
+    the main thread by the next :meth:`put` or by :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        sinks: Sequence[Sink],
+        written: Callable[[FrameResult], None],
+    ) -> None:
+        self._pipeline = pipeline
+        self._sinks = sinks
+        self._written = written
+        self._queue: queue.Queue[object] = queue.Queue(FINISH_QUEUE_PAIRS)
+        self._error: BaseException | None = None
+        self._discard = False
+        self._thread = threading.Thread(target=self._work, name="vpcli-finish", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        """Finish and write each pair until the end mark; after an error, only drain."""
+        while True:
+            item = self._queue.get()
+            if item is _END:
+                return
+            if self._error is not None or self._discard:
+                continue
+            try:
+                assert isinstance(item, PairStart)
+                result = self._pipeline.finish(item)
+                for sink in self._sinks:
+                    sink.write(result)
+                self._written(result)
+            except BaseException as exc:  # raised in the main thread
+                self._error = exc
+
+    def put(self, start: PairStart) -> None:
+        """Queue a begun pair (waits while the queue is full); raise the thread's error."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put(start)
+
+    def close(self, *, discard: bool = False) -> BaseException | None:
+        """Write what is queued (or drop it with ``discard``), stop; return the thread's error.
+
+        A KeyboardInterrupt while waiting drops what is still queued, waits for the pair
+        being written (the sinks must not be closed under it) and is raised again.
+        """
+        self._discard = self._discard or discard
+        interrupted = False
+        while self._thread.is_alive():
+            try:
+                self._queue.put(_END)
+                self._thread.join()
+            except KeyboardInterrupt:
+                self._discard, interrupted = True, True
+        if interrupted:
+            raise KeyboardInterrupt
+        return self._error
+
+
 def run_analysis(
     frames: Iterable[Frame],
     pipeline: Pipeline,
@@ -136,51 +210,66 @@ def run_analysis(
     summary = RunSummary()
     started = time.perf_counter()
     error: BaseException | None = None
-    sum_t = 0.0
-    sum_r = 0.0
+    sums = {"t": 0.0, "r": 0.0}
     last_shape: tuple[int, ...] | None = None
     reasons: Counter[Reason] = Counter()
+
+    def written(result: FrameResult) -> None:
+        """Count a written result (in the finishing thread)."""
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug(
+                "frame %d at %d ns: %s%s, plane %.3f, T %.4f m, R %.4f rad",
+                result.frame_index,
+                result.timestamp_ns,
+                result.status.value,
+                f" ({result.reason.value})" if result.reason.value else "",
+                result.plane_fraction,
+                result.command.translation_m,
+                result.command.rotation_rad,
+            )
+        summary.frames_analysed += 1
+        summary.frames_no_plane += result.status is Status.NO_PLANE
+        summary.frames_no_motion += result.status is Status.NO_MOTION
+        reasons[result.reason] += 1
+        sums["t"] += result.command.translation_m
+        sums["r"] += result.command.rotation_rad
+
     with ExitStack() as stack:
         for sink in sinks:
             stack.enter_context(sink)
+        finisher = Finisher(pipeline, sinks, written)
         try:
-            for frame in frames:
-                summary.frames_read += 1
-                if summary.first_timestamp_ns is None:
-                    summary.first_timestamp_ns = frame.timestamp_ns
-                if last_shape is not None and frame.image.shape != last_shape:
-                    summary.restarts += 1
-                    log.info("frame %d: the frame size changed; the pipeline restarts", frame.index)
-                last_shape = frame.image.shape
-                result = pipeline.step(
-                    frame.image, frame_index=frame.index, timestamp_ns=frame.timestamp_ns
-                )
-                summary.last_timestamp_ns = frame.timestamp_ns
-                if result is not None:
-                    if log.isEnabledFor(logging.DEBUG):
-                        log.debug(
-                            "frame %d at %d ns: %s%s, plane %.3f, T %.4f m, R %.4f rad",
-                            result.frame_index,
-                            result.timestamp_ns,
-                            result.status.value,
-                            f" ({result.reason.value})" if result.reason.value else "",
-                            result.plane_fraction,
-                            result.command.translation_m,
-                            result.command.rotation_rad,
+            try:
+                for frame in frames:
+                    summary.frames_read += 1
+                    if summary.first_timestamp_ns is None:
+                        summary.first_timestamp_ns = frame.timestamp_ns
+                    if last_shape is not None and frame.image.shape != last_shape:
+                        summary.restarts += 1
+                        log.info(
+                            "frame %d: the frame size changed; the pipeline restarts", frame.index
                         )
-                    for sink in sinks:
-                        sink.write(result)
-                    summary.frames_analysed += 1
-                    summary.frames_no_plane += result.status is Status.NO_PLANE
-                    summary.frames_no_motion += result.status is Status.NO_MOTION
-                    reasons[result.reason] += 1
-                    sum_t += result.command.translation_m
-                    sum_r += result.command.rotation_rad
-                if on_frame is not None:
-                    on_frame(frame)
-                if stop is not None and stop.signal_name is not None:
-                    error = stop.error()
-                    break
+                    last_shape = frame.image.shape
+                    start = pipeline.begin(
+                        frame.image, frame_index=frame.index, timestamp_ns=frame.timestamp_ns
+                    )
+                    summary.last_timestamp_ns = frame.timestamp_ns
+                    if start is not None:
+                        finisher.put(start)
+                    if on_frame is not None:
+                        on_frame(frame)
+                    if stop is not None and stop.signal_name is not None:
+                        error = stop.error()
+                        break
+            except KeyboardInterrupt:  # a second SIGINT: stop at once
+                finisher.close(discard=True)
+                raise
+            except BaseException:  # what was analysed before a source error is written
+                finisher.close()
+                raise
+            failed = finisher.close()
+            if failed is not None:
+                raise failed
         except KeyboardInterrupt:
             error = Interrupted("SIGINT", 130)
         except (VpcliError, OSError) as exc:
@@ -194,8 +283,8 @@ def run_analysis(
             )
             summary.stop_reason = f"{error}{where}"
     if summary.frames_analysed:
-        summary.mean_translation_m = sum_t / summary.frames_analysed
-        summary.mean_rotation_rad = sum_r / summary.frames_analysed
+        summary.mean_translation_m = sums["t"] / summary.frames_analysed
+        summary.mean_rotation_rad = sums["r"] / summary.frames_analysed
     summary.warnings.extend(diagnose(reasons, summary.frames_analysed))
     if summary.restarts and 2 * summary.restarts >= summary.frames_read:
         summary.warnings.append(

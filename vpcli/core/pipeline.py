@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -60,6 +61,28 @@ HORIZON_FRAMES = 5
 
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
+
+
+@dataclass(frozen=True)
+class PairStart:
+    """A frame pair whose ground is chosen (``Pipeline.begin``): what ``finish`` needs."""
+
+    frame_index: int
+    timestamp_ns: int
+    cur: ImageU8
+    a: ImageU8
+    """The frame the flow starts from (``cur`` for the backward flow)."""
+    b: ImageU8
+    """The frame the flow goes to, as seen (prewarped by the ground's prediction)."""
+    flow: FloatArray
+    trusted_px: BoolArray | None
+    fit: PlaneFit | None
+    reason: Reason
+    """Why there is no fit (NONE with one)."""
+    cut_rows: int
+    """Rows beyond the ground's horizon, not plane."""
+    border_rows: int
+    """Rows the repulsive field treats as border (``Pipeline._border_rows``)."""
 
 
 def to_gray(image: np.ndarray) -> ImageU8:
@@ -189,6 +212,17 @@ class Pipeline:
         A frame whose size differs from the previous one starts a new pair; a frame
         smaller than MIN_PROCESSED_PX after ROI and scaling is counted in ``too_small``.
         """
+        start = self.begin(image, frame_index=frame_index, timestamp_ns=timestamp_ns)
+        return None if start is None else self.finish(start, plane_hook)
+
+    def begin(self, image: np.ndarray, *, frame_index: int, timestamp_ns: int) -> PairStart | None:
+        """Add a frame and choose the ground of the pair it ends; None for a first frame.
+
+        The first half of :meth:`step`: ``finish`` the returned pair for its result. Only
+        this half changes the pipeline's state (the previous frame, the ground's prior and
+        horizon), so the next frame may begin while the previous pair is finished
+        elsewhere, e.g. in another thread; ``step`` is ``finish(begin(...))``.
+        """
         gray = to_gray(image)
         shape = (gray.shape[0], gray.shape[1])
         if min(shape) * self.params.frames.scale < MIN_PROCESSED_PX:
@@ -206,7 +240,7 @@ class Pipeline:
         self._input_shape = shape
         if prev is None or restart:
             return None
-        return self._pair(prev, cur, frame_index, timestamp_ns, plane_hook)
+        return self._start_pair(prev, cur, frame_index, timestamp_ns)
 
     def _pixel_coords(self, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
         """Return cached pixel x (1, W) and y (H, 1) coordinates, which broadcast to a shape."""
@@ -217,15 +251,10 @@ class Pipeline:
             self._coords = (xs, ys)
         return self._coords
 
-    def _pair(
-        self,
-        prev: ImageU8,
-        cur: ImageU8,
-        frame_index: int,
-        timestamp_ns: int,
-        plane_hook: PlaneHook | None,
-    ) -> FrameResult:
-        """Run the method on one processed frame pair."""
+    def _start_pair(
+        self, prev: ImageU8, cur: ImageU8, frame_index: int, timestamp_ns: int
+    ) -> PairStart:
+        """Run the first half of the method on one processed frame pair: flow and ground."""
         p = self.params
         # backward: flow from t to t-1, so the plane test happens at the pixels of frame t
         # (every pixel of t has a source in t-1 under forward motion); see refine.py
@@ -259,11 +288,51 @@ class Pipeline:
         else:
             chosen = self._choose_ground(src, dst, trusted_px, (h, w), tol_px, threshold)
             fit = chosen.fit if chosen is not None else None
+        reason = Reason.NONE
         if fit is None:
             untrusted = trusted_px is not None and float(trusted_px.mean()) < MIN_TRUSTED_SHARE
             reason = Reason.NO_FLOW if len(src) < 8 or untrusted else Reason.NO_GROUND
             if p.ground.select == "largest":
                 reason = Reason.NO_FIT
+        cut = 0
+        if chosen is not None and p.ground.horizon and self._horizons:
+            # applied after fill_unseen: rows beyond the ground's horizon leave the image too
+            row = float(np.median(self._horizons)) - p.ground.horizon_margin_px
+            cut = max(0, min(h - 1, math.ceil(row)))
+        return PairStart(
+            frame_index=frame_index,
+            timestamp_ns=timestamp_ns,
+            cur=cur,
+            a=a,
+            b=b,
+            flow=flow,
+            trusted_px=trusted_px,
+            fit=fit,
+            reason=reason,
+            cut_rows=cut,
+            border_rows=self._border_rows(cut),
+        )
+
+    def finish(self, start: PairStart, plane_hook: PlaneHook | None = None) -> FrameResult:
+        """Run the rest of the method on a begun pair: dominant plane, potential, command.
+
+        Reads nothing that :meth:`begin` changes; one pair at a time (the display grid and
+        pixel coordinates it caches are its own).
+        """
+        p = self.params
+        cur, a, b, flow, trusted_px, fit = (
+            start.cur,
+            start.a,
+            start.b,
+            start.flow,
+            start.trusted_px,
+            start.fit,
+        )
+        frame_index, timestamp_ns = start.frame_index, start.timestamp_ns
+        backward = p.flow.direction == "backward"
+        h, w = cur.shape
+        tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
+        if fit is None:
             return self._without_plane(
                 frame_index,
                 timestamp_ns,
@@ -271,7 +340,7 @@ class Pipeline:
                 None,
                 np.zeros((h, w), np.uint8),
                 0.0,
-                reason=reason,
+                reason=start.reason,
             )
         xs, ys = self._pixel_coords((h, w))
         ux, uy = planar_flow_at(fit.matrix, xs, ys)
@@ -290,12 +359,8 @@ class Pipeline:
             plane = clean_mask(plane, p.plane.clean_px)
         if p.plane.fill_unseen:
             plane = fill_unseen(plane, uy)
-        cut = 0
-        if chosen is not None and p.ground.horizon and self._horizons:
-            # after fill_unseen: rows beyond the ground's horizon leave the image too
-            row = float(np.median(self._horizons)) - p.ground.horizon_margin_px
-            cut = max(0, min(h - 1, math.ceil(row)))
-            plane[:cut] = 0
+        cut = start.cut_rows
+        plane[:cut] = 0
         if backward:
             ux, uy, fit = to_forward(ux, uy, fit)
         on_idx = np.flatnonzero(plane)
@@ -326,9 +391,7 @@ class Pipeline:
             status, command, reason = Status.NO_MOTION, STOP, Reason.STILL
             grad = None
         else:
-            grad = gradient_field(
-                field_plane(plane, self._border_rows(cut)), sigma_px=p.field.sigma_px
-            )
+            grad = gradient_field(field_plane(plane, start.border_rows), sigma_px=p.field.sigma_px)
             force = control_force(
                 grad.mean(),
                 mean_planar_flow_on_plane(plane, ux, uy),
