@@ -498,12 +498,14 @@ class ControlParams(_Section):
         flag="--rm",
     )
     spot_turn_deg: float = param(
-        90.0,
+        60.0,
         "Above this |θ| the robot turns on the spot: T = 0, R = ±Rm towards the force.",
         doc="180 is the paper's law (T = Tm cos θ < 0 backs up, R = Rm sin θ, which is "
         "almost 0 for a force straight behind: a robot that cannot back up then stands "
         "still, sees no flow in the next pair and drives off on the angle of noise). 90: a "
-        "force behind the robot turns it at full rate towards the force (docs/simulate.md).",
+        "force behind the robot turns it at full rate towards the force. 60 (the default): also a "
+        "force far to the side turns on the spot instead of driving a wide arc beside an "
+        "obstacle that has left the view (docs/simulate.md).",
         unit="deg",
         low=0.0,
         high=180.0,

@@ -7,7 +7,6 @@ robot moves to pose k+1 unless the move touches an obstacle, which ends the run.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -16,16 +15,17 @@ import numpy as np
 from vpcli.config import PipelineParams
 from vpcli.config import SimParams as SimParams
 from vpcli.config import TrialParams as TrialParams
-from vpcli.core.control import ForceReference, governed, spot_turn
 from vpcli.core.pipeline import Pipeline, PlaneHook
-from vpcli.core.records import FrameResult, ImageU8, Status
+from vpcli.core.records import FrameResult, ImageU8
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
+from vpcli.sim.policy import RobotPolicy
 from vpcli.sim.render import RenderedFrame, Renderer, camera_intrinsics
 from vpcli.sim.robot import first_contact, move
 
 SIM_OVERRIDES: dict[str, object] = {
     "control.max_translation_m": 0.05,
     "control.max_rotation_rad": 0.025,
+    "control.force_speed_gain": 2.0,
     "field.repulsive_weight": 3.0,
     "plane.tolerance_px": 0.3,
     "plane.tolerance_rel": 0.05,
@@ -145,12 +145,7 @@ def run(
     motion_rng, plane_rng = rng.spawn(2)
     hook = plane_corruptor(sim.plane_error, plane_rng) if sim.plane_error > 0 else None
     pose = start or env.start
-    last_t, last_r, last_theta = sim.start_translation_m, 0.0, 0.0
-    rm = params.control.max_rotation_rad
-    tm = params.control.max_translation_m
-    reference = ForceReference()
-    misses = 0  # steps in a row turning on the spot (without a command or by the law)
-    spotted = False
+    policy = RobotPolicy(sim, params.control)
     for k in range(sim.steps):
         frame = renderer.render(pose)
         result = pipeline.step(
@@ -159,44 +154,11 @@ def run(
             timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
             plane_hook=hook,
         )
-        turning = spotted  # the last step turned on the spot (the law's or the fallback's)
-        spotted = False
         if result is None:
-            misses = 0
-            status = "start"
-            t_cmd, r_cmd, theta = sim.start_translation_m, 0.0, 0.0
-        elif result.status is Status.OK:
-            status = result.status.value
-            reference = reference.update(result.command, last_t, tm)
-            cmd = governed(result.command, reference, params.control)
-            t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
-            if sim.keep_spot_turn and spot_turn(cmd, params.control) and turning and last_r:
-                # the robot already turns on the spot and the force is still behind it: go on
-                # turning the same way (a force straight behind has the sign of noise)
-                r_cmd = math.copysign(rm, last_r)
-            spotted = spot_turn(cmd, params.control)
-            if spotted:
-                # a turn on the spot shows no parallax either: the same probes as below
-                misses += 1
-                if misses % sim.fallback_probe_every == 0:
-                    t_cmd = sim.fallback_creep * tm
-            else:
-                misses = 0
+            status, cmd = "start", policy.start()
         else:
-            status = result.status.value
-            if sim.fallback == "rotate":
-                # turn on the spot; every few steps a probe creeps forward, since a pure
-                # rotation shows no plane (no parallax) and the robot would turn for ever
-                misses += 1
-                probe = misses % sim.fallback_probe_every == 0
-                t_cmd = sim.fallback_creep * params.control.max_translation_m if probe else 0.0
-                r_cmd, theta = math.copysign(rm, last_r or 1.0), last_theta
-                spotted = True
-            else:
-                t_cmd, r_cmd, theta = last_t, last_r, last_theta
-        if not sim.allow_reverse:
-            t_cmd = max(t_cmd, 0.0)
-        last_t, last_r, last_theta = t_cmd, r_cmd, theta
+            status, cmd = result.status.value, policy.step(result.status, result.command)
+        t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
         record = step_record(k, sim.dt_s, pose, clearance, (t_exec, r_exec, theta), status)

@@ -1,0 +1,85 @@
+"""The simulated robot's policy: the pipeline's command of a frame pair to the step's (T, R).
+
+Beside the control law (``vpcli.core.control``) the robot keeps what one frame cannot:
+the last command (for the fallback), how many steps in a row it has turned on the spot
+(for the forward probes), whether its last step was such a turn (a spot turn keeps its
+direction) and a running reference of the force's size (``control.force_speed_gain``).
+See docs/simulate.md, "The loop".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from vpcli.config import ControlParams, SimParams
+from vpcli.core.control import ForceReference, governed, spot_turn
+from vpcli.core.records import MotionCommand, Status
+
+
+@dataclass(frozen=True)
+class Step:
+    """The command the robot runs from one pose, before the motion error."""
+
+    translation_m: float
+    rotation_rad: float
+    theta_rad: float
+
+
+class RobotPolicy:
+    """Turn the pipeline's status and command of each pair into the robot's (T, R)."""
+
+    def __init__(self, sim: SimParams, control: ControlParams) -> None:
+        """Start before the first frame: the start step drives ``sim.start_translation_m``."""
+        self.sim = sim
+        self.control = control
+        self.last = Step(sim.start_translation_m, 0.0, 0.0)
+        self.reference = ForceReference()
+        self.spot_steps = 0  # steps in a row turning on the spot (no command, or the law's)
+        self.turning = False  # the last step turned on the spot
+
+    def start(self) -> Step:
+        """Return the first step, before the pipeline has a pair."""
+        self.spot_steps, self.turning = 0, False
+        return self._done(Step(self.sim.start_translation_m, 0.0, 0.0), turning=False)
+
+    def step(self, status: Status, command: MotionCommand) -> Step:
+        """Return the step for a pair's status and command."""
+        if status is Status.OK:
+            return self._command(command)
+        if self.sim.fallback == "keep":
+            return self._done(self.last, turning=False)
+        # rotate: turn on the spot in the direction of the last turn; every few steps a
+        # probe creeps forward, since a pure rotation shows no ground (no parallax)
+        rm = math.copysign(self.control.max_rotation_rad, self.last.rotation_rad or 1.0)
+        return self._done(Step(self._probe(0.0), rm, self.last.theta_rad), turning=True)
+
+    def _command(self, command: MotionCommand) -> Step:
+        """Return the step for an ok pair: the law, governed, a kept turn, a probe."""
+        tm = self.control.max_translation_m
+        self.reference = self.reference.update(command, self.last.translation_m, tm)
+        cmd = governed(command, self.reference, self.control)
+        rotation = cmd.rotation_rad
+        spot = spot_turn(cmd, self.control)
+        if spot and self.sim.keep_spot_turn and self.turning and self.last.rotation_rad:
+            # already turning on the spot and the force is still behind: go on the same way
+            # (the lateral sign of a force straight behind is mostly noise)
+            rotation = math.copysign(self.control.max_rotation_rad, self.last.rotation_rad)
+        if not spot:
+            self.spot_steps = 0
+            return self._done(Step(cmd.translation_m, rotation, cmd.theta_rad), turning=False)
+        return self._done(Step(self._probe(0.0), rotation, cmd.theta_rad), turning=True)
+
+    def _probe(self, translation_m: float) -> float:
+        """Count a step on the spot; return the creep of a probe step, else ``translation_m``."""
+        self.spot_steps += 1
+        if self.spot_steps % self.sim.fallback_probe_every == 0:
+            return self.sim.fallback_creep * self.control.max_translation_m
+        return translation_m
+
+    def _done(self, step: Step, *, turning: bool) -> Step:
+        """Clip a reverse (unless allowed), remember the step and return it."""
+        if not self.sim.allow_reverse and step.translation_m < 0:
+            step = Step(0.0, step.rotation_rad, step.theta_rad)
+        self.last, self.turning = step, turning
+        return step
