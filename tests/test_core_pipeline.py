@@ -10,7 +10,7 @@ import pytest
 from tests.synthetic import forward_pair, texture
 from vpcli.config import ControlParams, PipelineParams
 from vpcli.core import Pipeline, Status
-from vpcli.core.control import force_angle_rad, motion_command
+from vpcli.core.control import ForceReference, force_angle_rad, governed, motion_command
 from vpcli.core.potential import gradient_field
 
 FULL = PipelineParams().with_overrides({"frames.scale": 1.0})
@@ -138,6 +138,73 @@ def test_angle_convention() -> None:
     cmd = motion_command(-1.0, -1.0, ControlParams(max_translation_m=1.0, max_rotation_rad=1.0))
     assert cmd.translation_m == pytest.approx(math.cos(math.pi / 4))
     assert cmd.rotation_rad == pytest.approx(math.sin(math.pi / 4))
+
+
+def force_at(theta_rad: float, size: float = 1.0) -> tuple[float, float]:
+    """Return the force of angle theta (CCW from straight ahead, image up) and that size."""
+    return -size * math.sin(theta_rad), -size * math.cos(theta_rad)
+
+
+UNIT = ControlParams(max_translation_m=1.0, max_rotation_rad=1.0)
+
+
+@pytest.mark.parametrize(
+    ("theta_deg", "turn"),
+    [(70.0, 1.0), (-70.0, -1.0), (120.0, 1.0), (-150.0, -1.0), (180.0, 1.0)],
+)
+def test_a_force_far_to_the_side_or_behind_turns_on_the_spot(theta_deg: float, turn: float) -> None:
+    # beyond spot_turn_deg (60) the robot does not drive an arc: T = 0, R = Rm towards the
+    # force (the sign of θ); the paper's R = Rm sin θ
+    # would be almost 0 there and leave the robot standing
+    cmd = motion_command(*force_at(math.radians(theta_deg)), UNIT)
+    assert cmd.theta_rad == pytest.approx(math.radians(theta_deg))
+    assert cmd.translation_m == 0.0
+    assert cmd.rotation_rad == turn
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 30.0, -59.0])
+def test_within_the_spot_turn_angle_the_law_is_the_papers(theta_deg: float) -> None:
+    cmd = motion_command(*force_at(math.radians(theta_deg)), UNIT)
+    assert cmd.translation_m == pytest.approx(math.cos(math.radians(theta_deg)))
+    assert cmd.rotation_rad == pytest.approx(math.sin(math.radians(theta_deg)))
+
+
+def test_paper_toml_gives_the_papers_control_law() -> None:
+    from pathlib import Path
+
+    from vpcli.config import load_params
+
+    paper = load_params(Path(__file__).resolve().parents[1] / "docs" / "paper.toml").control
+    assert paper.force_speed_gain == 0.0
+    control = ControlParams(
+        max_translation_m=1.0, max_rotation_rad=1.0, spot_turn_deg=paper.spot_turn_deg
+    )
+    for theta in (0.5, 1.2, 2.0, 3.0, -2.5):
+        cmd = motion_command(*force_at(theta), control)
+        assert cmd.translation_m == pytest.approx(math.cos(theta))  # backwards beyond 90 deg
+        assert cmd.rotation_rad == pytest.approx(math.sin(theta))
+
+
+def test_the_force_reference_counts_full_steps_only() -> None:
+    cmd = motion_command(*force_at(0.0, 4.0), UNIT)
+    ref = ForceReference()
+    assert ref.update(cmd, 0.5, 1.0) == ref  # after half a step: not a reference
+    ref = ref.update(cmd, 1.0, 1.0)
+    assert ref.size == pytest.approx(4.0)
+    ref = ref.update(motion_command(*force_at(0.3, 2.0), UNIT), 0.95, 1.0)
+    assert ref.size == pytest.approx(0.9 * 4.0 + 0.1 * 2.0)  # a running mean
+
+
+@pytest.mark.parametrize(("size", "scale"), [(1.0, 0.5), (2.0, 1.0), (8.0, 1.0), (0.2, 0.1)])
+def test_a_small_force_drives_slowly(size: float, scale: float) -> None:
+    # T scaled by min(1, gain |force| / reference); R and θ as the law gives them
+    control = ControlParams(max_translation_m=1.0, max_rotation_rad=1.0, force_speed_gain=2.0)
+    cmd = motion_command(*force_at(0.4, size), control)
+    out = governed(cmd, ForceReference(4.0), control)
+    assert out.translation_m == pytest.approx(math.cos(0.4) * scale)
+    assert (out.rotation_rad, out.theta_rad) == (cmd.rotation_rad, cmd.theta_rad)
+    assert governed(cmd, ForceReference(4.0), UNIT) == cmd  # gain 0: the paper's
+    assert governed(cmd, ForceReference(), control) == cmd  # no reference yet
 
 
 def test_gradient_points_from_obstacle_to_floor() -> None:

@@ -352,3 +352,100 @@ def test_facing_a_wall_too_close_to_see_the_floor(sim: SimParams, moves_on: bool
     assert recs[1].status == "no_plane"
     assert not recs[-1].collided
     assert (trial_result(0, 0, recs, 0.1).distance_m > 1.5) is moves_on
+
+
+def law(theta_rad: float, size: float = 3.0) -> Any:
+    """Return the simulator's control law's command for a force of that angle and size."""
+    from vpcli.core.control import motion_command
+
+    force = (-size * math.sin(theta_rad), -size * math.cos(theta_rad))
+    return motion_command(*force, sim_pipeline_params().control)
+
+
+def started(sim: SimParams | None = None) -> Any:
+    """Return a robot policy after its start step."""
+    from vpcli.sim.policy import RobotPolicy
+
+    policy = RobotPolicy(sim or SimParams(), sim_pipeline_params().control)
+    policy.start()
+    return policy
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_turn_on_the_spot_keeps_its_direction(keep: bool) -> None:
+    # a force behind the robot turns it on the spot; while the force stays behind, its
+    # lateral sign (mostly noise) does not turn the robot back (pillar_corridor, seed 2,
+    # trial 44: a force of 0.3 flipped the turn back towards the pillar)
+    from vpcli.core.records import Status
+
+    rm = sim_pipeline_params().control.max_rotation_rad
+    policy = started(SimParams(keep_spot_turn=keep))
+    first = policy.step(Status.OK, law(-2.0))
+    assert (first.translation_m, first.rotation_rad) == (0.0, -rm)
+    flipped = policy.step(Status.OK, law(2.9))
+    assert flipped.translation_m == 0.0
+    assert flipped.rotation_rad == (-rm if keep else rm)
+    drive = policy.step(Status.OK, law(0.3))  # the force in front again: the law
+    assert drive.translation_m > 0 and drive.rotation_rad == pytest.approx(rm * math.sin(0.3))
+    assert policy.step(Status.OK, law(2.9)).rotation_rad == rm  # a new turn: the force's side
+
+
+def test_turning_on_the_spot_probes_forward_every_fifth_step() -> None:
+    # the law's turns on the spot and the fallback's count together: neither shows parallax
+    from vpcli.core.records import Status
+
+    tm = sim_pipeline_params().control.max_translation_m
+    policy = started()
+    statuses = [Status.OK, Status.NO_PLANE] * 5
+    steps = [policy.step(s, law(2.5)) for s in statuses]
+    creep = SimParams().fallback_creep * tm
+    assert [s.translation_m for s in steps] == [0.0, 0.0, 0.0, 0.0, creep] * 2
+    assert policy.step(Status.OK, law(0.0)).translation_m == pytest.approx(tm)  # drives
+    assert [policy.step(Status.NO_PLANE, law(0.0)).translation_m for _ in range(5)][-1] == creep
+
+
+def test_a_force_of_almost_nothing_does_not_drive_at_full_speed() -> None:
+    # T scaled by min(1, 2 |force| / reference), the reference the force after full steps
+    from vpcli.core.records import Status
+
+    tm = sim_pipeline_params().control.max_translation_m
+    assert sim_pipeline_params().control.force_speed_gain == 2.0
+    policy = started()
+    assert policy.step(Status.OK, law(0.0, 4.0)).translation_m == pytest.approx(tm)
+    assert policy.reference.size == pytest.approx(4.0)
+    # after a full step the small force enters the reference too: 0.9 * 4 + 0.1 * 0.5
+    assert policy.step(Status.OK, law(0.2, 0.5)).translation_m == pytest.approx(
+        tm * math.cos(0.2) * 2 * 0.5 / 3.65
+    )
+    # after that slow step it does not: 2 * 0.5 / 3.65 again
+    assert policy.step(Status.OK, law(0.2, 0.5)).translation_m == pytest.approx(
+        tm * math.cos(0.2) * 2 * 0.5 / 3.65
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "collides"),
+    [
+        ({}, False),
+        ({"control.force_speed_gain": 0.0}, False),  # the turn on the spot alone
+        ({"control.spot_turn_deg": 180.0, "control.force_speed_gain": 0.0}, True),  # the paper's
+    ],
+)
+def test_turning_away_from_a_pillar_that_has_left_the_view(
+    overrides: dict[str, object], collides: bool
+) -> None:
+    # pillar_corridor, seed 2, trial 44, 20 % errors: with the paper's law the robot stops
+    # 0.23 m from the pillar with the force behind it (R = Rm sin θ about 0), then drives
+    # off at full speed on a force of 0.2 into the pillar, now out of view at its side
+    # (collision at step 103); with the turn on the spot beyond 60 degrees it turns away
+    # on the spot instead (the scaling of T alone does not save it: collision at step 106)
+    from vpcli.sim.trials import run_trial
+
+    root = Path(__file__).resolve().parents[1]
+    env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
+    sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2)
+    params = sim_pipeline_params().with_overrides(overrides)
+    result, _ = run_trial(
+        env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
+    )
+    assert result.collided is collides

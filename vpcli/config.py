@@ -475,7 +475,7 @@ class FieldParams(_Section):
 
 @dataclass(frozen=True)
 class ControlParams(_Section):
-    """Control law: T = Tm cos(theta), R = Rm sin(theta)."""
+    """Control law: T = Tm cos(theta), R = Rm sin(theta); beyond spot_turn_deg a spot turn."""
 
     SECTION = "control"
 
@@ -896,9 +896,11 @@ class SimParams:
     )
     fallback_probe_every: int = param(
         5,
-        "With `fallback = rotate`, every this many steps in a row without a command is a probe.",
+        "Every this many steps in a row on the spot (no command, or the law's spot turn) probe.",
         doc="The other steps turn on the spot (T = 0), so a robot that faces an obstacle too "
-        "close to show the floor turns away from it instead of creeping on into it.",
+        "close to show the floor turns away from it instead of creeping on into it. Steps "
+        "without a command (with `fallback = rotate`) and the control law's turns on the "
+        "spot (`control.spot_turn_deg`) count together.",
         low=1,
         high=1_000_000,
     )

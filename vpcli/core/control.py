@@ -32,7 +32,7 @@ def motion_command(force_x: float, force_y: float, params: ControlParams) -> Mot
     """Return T = Tm cos(theta), R = Rm sin(theta); beyond ``spot_turn_deg`` a turn on the spot.
 
     With |theta| above ``params.spot_turn_deg`` (the force points further back than that)
-    T = 0 and R = Rm towards the force (counter-clockwise for theta = pi exactly).
+    T = 0 and R = Rm towards the force, with the sign of theta.
     """
     theta = force_angle_rad(force_x, force_y)
     if force_x == 0.0 and force_y == 0.0:
