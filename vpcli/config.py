@@ -911,6 +911,17 @@ class SimParams:
         "force straight behind, the plane error): without this the robot may turn back "
         "towards the obstacle it was turning away from (docs/simulate.md).",
     )
+    spot_turn_steps: int = param(
+        20,
+        "After this many steps in a row on the spot only a force behind (over 90°) turns so.",
+        doc="A pair after a turn on the spot sees the turn: its force points to the side "
+        "(θ near ±90°) whatever lies ahead, and with `control.spot_turn_deg` below 90 the "
+        "robot would turn on the spot for ever. After this many steps (20: 0.5 rad at Rm "
+        "0.025) the law applies up to 90° (T = Tm cos θ > 0) until the force points "
+        "within `control.spot_turn_deg` again.",
+        low=1,
+        high=1_000_000,
+    )
     allow_reverse: bool = param(
         False,
         "Execute T < 0 (the camera cannot see behind; off: T is clipped at 0).",

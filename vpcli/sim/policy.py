@@ -10,10 +10,10 @@ See docs/simulate.md, "The loop".
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from vpcli.config import ControlParams, SimParams
-from vpcli.core.control import ForceReference, governed, spot_turn
+from vpcli.core.control import ForceReference, governed, motion_command, spot_turn
 from vpcli.core.records import MotionCommand, Status
 
 
@@ -37,6 +37,7 @@ class RobotPolicy:
         self.reference = ForceReference()
         self.spot_steps = 0  # steps in a row turning on the spot (no command, or the law's)
         self.turning = False  # the last step turned on the spot
+        self.released = False  # turned on the spot long enough: only a force behind turns
 
     def start(self) -> Step:
         """Return the first step, before the pipeline has a pair."""
@@ -58,9 +59,17 @@ class RobotPolicy:
         """Return the step for an ok pair: the law, governed, a kept turn, a probe."""
         tm = self.control.max_translation_m
         self.reference = self.reference.update(command, self.last.translation_m, tm)
-        cmd = governed(command, self.reference, self.control)
+        control = self.control
+        if self.released and spot_turn(command, control):
+            # after a long turn on the spot a force to the side is mostly the robot's own
+            # turn seen in the floor: the law up to 90 degrees lets the turn end (T > 0)
+            control = replace(control, spot_turn_deg=max(90.0, control.spot_turn_deg))
+            command = motion_command(command.force_x, command.force_y, control)
+        elif not spot_turn(command, control):
+            self.released = False
+        cmd = governed(command, self.reference, control)
         rotation = cmd.rotation_rad
-        spot = spot_turn(cmd, self.control)
+        spot = spot_turn(cmd, control)
         if spot and self.sim.keep_spot_turn and self.turning and self.last.rotation_rad:
             # already turning on the spot and the force is still behind: go on the same way
             # (the lateral sign of a force straight behind is mostly noise)
@@ -73,6 +82,8 @@ class RobotPolicy:
     def _probe(self, translation_m: float) -> float:
         """Count a step on the spot; return the creep of a probe step, else ``translation_m``."""
         self.spot_steps += 1
+        if self.spot_steps >= self.sim.spot_turn_steps:
+            self.released = True
         if self.spot_steps % self.sim.fallback_probe_every == 0:
             return self.sim.fallback_creep * self.control.max_translation_m
         return translation_m
