@@ -337,6 +337,9 @@ def test_the_rotate_fallback_probes_forward_every_few_steps() -> None:
     [
         (SimParams(steps=150), True),
         (SimParams(steps=150, fallback_creep=0.0), False),  # turns on the spot for ever
+        # the same without the end of a long turn on the spot (sim.spot_turn_steps): the
+        # pairs after a turn on the spot see the turn, and the robot turned for ever
+        (SimParams(steps=150, spot_turn_steps=1_000_000), False),
     ],
 )
 def test_facing_a_wall_too_close_to_see_the_floor(sim: SimParams, moves_on: bool) -> None:
@@ -449,3 +452,24 @@ def test_turning_away_from_a_pillar_that_has_left_the_view(
         env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
     )
     assert result.collided is collides
+
+
+def test_a_long_turn_on_the_spot_ends() -> None:
+    # a pair after a turn on the spot sees the turn: the force points to the side (about
+    # 80-90 degrees) whatever lies ahead; after sim.spot_turn_steps (20) steps on the spot
+    # the law drives again up to 90 degrees (T = Tm cos θ > 0), a force behind still turns
+    from vpcli.core.records import Status
+
+    tm = sim_pipeline_params().control.max_translation_m
+    policy = started()
+    side = math.radians(77.0)
+    early = [policy.step(Status.OK, law(side)) for _ in range(19)]
+    assert all(s.translation_m in (0.0, SimParams().fallback_creep * tm) for s in early)
+    assert max(s.translation_m for s in early) > 0  # the probes
+    policy.step(Status.NO_PLANE, law(0.0))  # the 20th step on the spot
+    later = policy.step(Status.OK, law(side))
+    assert later.translation_m == pytest.approx(tm * math.cos(side))
+    assert policy.step(Status.OK, law(2.5)).translation_m == 0.0  # behind: on the spot
+    assert policy.step(Status.OK, law(side)).translation_m > 0  # still released
+    assert policy.step(Status.OK, law(0.2)).translation_m > 0  # within 60 degrees: reset
+    assert policy.step(Status.OK, law(side)).translation_m == 0.0  # a new turn on the spot
