@@ -8,6 +8,8 @@ untrusted ones whether the two images agree under the plane's motion (photometri
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -26,8 +28,26 @@ def forward_backward_error(flow: FloatArray, reverse: FloatArray) -> FloatArray:
     h, w = flow.shape[:2]
     xs = np.arange(w, dtype=np.float32)[None, :]
     ys = np.arange(h, dtype=np.float32)[:, None]
+    return _round_trip(flow, xs, ys, reverse)
+
+
+def forward_backward_error_at(
+    flow: FloatArray, reverse: FloatArray, ix: npt.NDArray[np.intp], iy: npt.NDArray[np.intp]
+) -> FloatArray:
+    """Return :func:`forward_backward_error` at the pixels (ix, iy) only: the same values."""
+    at = flow[iy, ix]
+    return _round_trip(at, ix.astype(np.float32), iy.astype(np.float32), reverse)
+
+
+def _round_trip(
+    flow: FloatArray, xs: FloatArray, ys: FloatArray, reverse: FloatArray
+) -> FloatArray:
+    """Return |flow + reverse(x + flow)| for flows at pixels (xs, ys) (..., 2)."""
     map_x = np.asarray(xs + flow[..., 0], np.float32)
     map_y = np.asarray(ys + flow[..., 1], np.float32)
+    shape = map_x.shape
+    if map_x.ndim == 1:  # remap takes 2-D maps; it samples each point alike
+        map_x, map_y = map_x[:, None], map_y[:, None]
     back = cv2.remap(
         reverse,
         map_x,
@@ -35,7 +55,7 @@ def forward_backward_error(flow: FloatArray, reverse: FloatArray) -> FloatArray:
         interpolation=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=(np.nan, np.nan),
-    )
+    ).reshape(*shape, 2)
     err = np.hypot(flow[..., 0] + back[..., 0], flow[..., 1] + back[..., 1])
     return np.asarray(np.nan_to_num(err, nan=np.inf), np.float32)
 
@@ -99,3 +119,53 @@ def photometric_error(
     diff = np.abs(cur.astype(np.float32) - warped)
     diff = cv2.boxFilter(diff, -1, (window_px, window_px))
     return np.asarray(np.where(diff > 1e5, np.inf, diff), np.float32)
+
+
+@dataclass(frozen=True)
+class FlowCheck:
+    """What the flow-confidence test of one pair needs; evaluated where it is asked for.
+
+    The ground is chosen on the sampled flow, so only the samples are checked before it
+    (:meth:`at`); the whole frame (:meth:`everywhere`) is checked for the plane test after.
+    Both give the same answer at a pixel.
+    """
+
+    flow: FloatArray
+    """The flow from a to b (the prewarped b, when the ground's motion was predicted)."""
+    reverse: FloatArray | None
+    """The flow from b to a, for the forward-backward check (None: no such check)."""
+    texture: FloatArray | None
+    """:func:`texture_strength` of a (None: no texture check)."""
+    fb_tolerance_px: float
+    fb_tolerance_rel: float
+    texture_min: float
+
+    def everywhere(self) -> BoolArray:
+        """Return where the flow is trusted, per pixel of a."""
+        fb = (
+            forward_backward_error(self.flow, self.reverse)
+            if self.reverse is not None
+            else np.zeros(self.flow.shape[:2], np.float32)
+        )
+        return self._trusted(fb, self.flow, self.texture)
+
+    def at(self, ix: npt.NDArray[np.intp], iy: npt.NDArray[np.intp]) -> BoolArray:
+        """Return whether the flow is trusted at the pixels (ix, iy) of a."""
+        fb = (
+            forward_backward_error_at(self.flow, self.reverse, ix, iy)
+            if self.reverse is not None
+            else np.zeros(len(ix), np.float32)
+        )
+        texture = None if self.texture is None else self.texture[iy, ix]
+        return self._trusted(fb, self.flow[iy, ix], texture)
+
+    def _trusted(self, fb: FloatArray, flow: FloatArray, texture: FloatArray | None) -> BoolArray:
+        """Return :func:`trusted_flow` with this check's tolerances."""
+        return trusted_flow(
+            fb,
+            flow,
+            texture,
+            fb_tolerance_px=self.fb_tolerance_px,
+            fb_tolerance_rel=self.fb_tolerance_rel,
+            texture_min=self.texture_min,
+        )

@@ -12,12 +12,7 @@ import numpy.typing as npt
 
 from vpcli.config import PipelineParams
 from vpcli.core.camera import CameraIntrinsics, plane_normal
-from vpcli.core.confidence import (
-    forward_backward_error,
-    photometric_error,
-    texture_strength,
-    trusted_flow,
-)
+from vpcli.core.confidence import FlowCheck, photometric_error, texture_strength
 from vpcli.core.control import STOP, motion_command
 from vpcli.core.flow import FlowEstimator, GroundPrediction, make_flow
 from vpcli.core.ground import (
@@ -75,10 +70,11 @@ class PairStart:
     b: ImageU8
     """The frame the flow goes to, as seen (prewarped by the ground's prediction)."""
     flow: FloatArray
-    trusted_px: BoolArray | None
+    check: FlowCheck | None
+    """The flow-confidence test (None when it is off)."""
+    samples: int
+    """Flow samples the fits were given."""
     fit: PlaneFit | None
-    reason: Reason
-    """Why there is no fit (NONE with one)."""
     cut_rows: int
     """Rows beyond the ground's horizon, not plane."""
     border_rows: int
@@ -274,7 +270,7 @@ class Pipeline:
             predicted = GroundPrediction(self._prior, start, full)
         seen_b = b if predicted is None else predicted.warp(b)
         flow = self._flow(a, seen_b)
-        trusted_px = self._trusted(a, seen_b, flow)
+        check = self._flow_check(a, seen_b, flow)
         if predicted is not None:
             flow = predicted.compose(flow)
         src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
@@ -286,14 +282,8 @@ class Pipeline:
         if p.ground.select == "largest":
             fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         else:
-            chosen = self._choose_ground(src, dst, trusted_px, (h, w), tol_px, threshold)
+            chosen = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
             fit = chosen.fit if chosen is not None else None
-        reason = Reason.NONE
-        if fit is None:
-            untrusted = trusted_px is not None and float(trusted_px.mean()) < MIN_TRUSTED_SHARE
-            reason = Reason.NO_FLOW if len(src) < 8 or untrusted else Reason.NO_GROUND
-            if p.ground.select == "largest":
-                reason = Reason.NO_FIT
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
             # applied after fill_unseen: rows beyond the ground's horizon leave the image too
@@ -306,9 +296,9 @@ class Pipeline:
             a=a,
             b=b,
             flow=flow,
-            trusted_px=trusted_px,
+            check=check,
+            samples=len(src),
             fit=fit,
-            reason=reason,
             cut_rows=cut,
             border_rows=self._border_rows(cut),
         )
@@ -320,19 +310,17 @@ class Pipeline:
         pixel coordinates it caches are its own).
         """
         p = self.params
-        cur, a, b, flow, trusted_px, fit = (
-            start.cur,
-            start.a,
-            start.b,
-            start.flow,
-            start.trusted_px,
-            start.fit,
-        )
+        cur, a, b, flow, fit = start.cur, start.a, start.b, start.flow, start.fit
+        trusted_px = None if start.check is None else start.check.everywhere()
         frame_index, timestamp_ns = start.frame_index, start.timestamp_ns
         backward = p.flow.direction == "backward"
         h, w = cur.shape
         tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
         if fit is None:
+            untrusted = trusted_px is not None and float(trusted_px.mean()) < MIN_TRUSTED_SHARE
+            reason = Reason.NO_FLOW if start.samples < 8 or untrusted else Reason.NO_GROUND
+            if p.ground.select == "largest":
+                reason = Reason.NO_FIT
             return self._without_plane(
                 frame_index,
                 timestamp_ns,
@@ -340,7 +328,7 @@ class Pipeline:
                 None,
                 np.zeros((h, w), np.uint8),
                 0.0,
-                reason=start.reason,
+                reason=reason,
             )
         xs, ys = self._pixel_coords((h, w))
         ux, uy = planar_flow_at(fit.matrix, xs, ys)
@@ -449,21 +437,15 @@ class Pipeline:
         ref = self.params.plane.tolerance_ref_width_px
         return width_px / ref if ref > 0 else 1.0
 
-    def _trusted(self, a: ImageU8, b: ImageU8, flow: FloatArray) -> BoolArray | None:
-        """Return where the flow from a to b is trusted, or None when no check is enabled."""
+    def _flow_check(self, a: ImageU8, b: ImageU8, flow: FloatArray) -> FlowCheck | None:
+        """Return the confidence test of the flow from a to b, or None when it is off."""
         c = self.params.confidence
         if not c.fb_check and c.texture_min <= 0.0:
             return None
-        fb = (
-            forward_backward_error(flow, self._flow(b, a))
-            if c.fb_check
-            else np.zeros(a.shape, np.float32)
-        )
-        texture = texture_strength(a) if c.texture_min > 0.0 else None
-        return trusted_flow(
-            fb,
-            flow,
-            texture,
+        return FlowCheck(
+            flow=flow,
+            reverse=self._flow(b, a) if c.fb_check else None,
+            texture=texture_strength(a) if c.texture_min > 0.0 else None,
             fb_tolerance_px=c.fb_tolerance_px * self._tolerance_scale(a.shape[1]),
             fb_tolerance_rel=c.fb_tolerance_rel,
             texture_min=c.texture_min,
@@ -473,19 +455,19 @@ class Pipeline:
         self,
         src: FloatArray,
         dst: FloatArray,
-        trusted_px: BoolArray | None,
+        check: FlowCheck | None,
         shape: tuple[int, int],
         tol_px: float,
         threshold_px: float,
     ) -> Candidate | None:
         """Fit the candidates, choose the ground and update the prior of the next frame."""
         p = self.params
-        if trusted_px is None:
+        if check is None:
             trusted = np.ones(len(src), bool)
         else:
             ix = np.clip(src[:, 0].astype(np.intp), 0, shape[1] - 1)
             iy = np.clip(src[:, 1].astype(np.intp), 0, shape[0] - 1)
-            trusted = trusted_px[iy, ix]
+            trusted = check.at(ix, iy)
         samples = Samples(src, dst, trusted, region_mask(src, shape, p.ground.region))
         known = self._camera_matrix(shape)
         camera = nominal_camera(shape) if known is None else known
