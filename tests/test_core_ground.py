@@ -379,3 +379,17 @@ def test_a_pure_turn_has_a_rotation_and_no_horizon_without_a_warning() -> None:
     assert yaw == pytest.approx(0.03, abs=1e-6)
     # with the plane's points given, a zero normal sees none of them: no solution
     assert on_points == (None, None, None)
+
+
+def test_the_flow_check_at_the_samples_is_the_check_everywhere_there() -> None:
+    from vpcli.core.confidence import FlowCheck, texture_strength
+
+    rng = np.random.default_rng(6)
+    image = texture(240, 320, seed=7)
+    flow = (np.float32([2.5, 1.0]) + rng.normal(0.0, 0.3, (240, 320, 2))).astype(np.float32)
+    reverse = (np.float32([-2.5, -1.0]) + rng.normal(0.0, 0.3, flow.shape)).astype(np.float32)
+    check = FlowCheck(flow, reverse, texture_strength(image), 0.5, 0.1, 2.0)
+    everywhere = check.everywhere()
+    iy, ix = (a.ravel() for a in np.mgrid[2:240:4, 1:320:3])
+    assert np.array_equal(check.at(ix, iy), everywhere[iy, ix])
+    assert 0.05 < everywhere.mean() < 0.95  # both answers occur

@@ -87,3 +87,18 @@ def test_prewarped_flow_recovers_a_large_motion_the_plain_flow_misses() -> None:
     composed = guess.compose(dis(a, guess.warp(b)))
     assert error(composed) < 0.3
     assert error(composed) < 0.5 * error(plain)
+
+
+def test_composing_on_the_sampling_grid_gives_the_whole_flow_there() -> None:
+    from vpcli.core.plane import grid_flow, grid_points
+
+    rng = np.random.default_rng(4)
+    residual = rng.normal(0.0, 2.0, (H, W, 2)).astype(np.float32)
+    predicted = GroundPrediction(_motion(3.0, 1.04), 0.5, 2.0)
+    whole = predicted.compose(residual)
+    for step in (4, 7):
+        on_grid = predicted.compose(
+            grid_flow(residual, step_px=step), *grid_points((H, W), step_px=step)
+        )
+        assert np.array_equal(on_grid, grid_flow(whole, step_px=step))
+    assert not np.array_equal(whole, residual)  # the prediction moved the flow

@@ -172,11 +172,21 @@ class GroundPrediction:
         out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return np.asarray(out, np.uint8)
 
-    def compose(self, residual: FloatArray) -> FloatArray:
-        """Return the flow x -> map(x + residual(x)) - x, to the unwarped image."""
+    def compose(
+        self,
+        residual: FloatArray,
+        xs: FloatArray | None = None,
+        ys: FloatArray | None = None,
+    ) -> FloatArray:
+        """Return the flow x -> map(x + residual(x)) - x, to the unwarped image.
+
+        ``residual`` (H, W, 2) is given at the pixel columns ``xs`` (1, W) and rows ``ys``
+        (H, 1), by default every pixel's; a sampling grid's give the same values there.
+        """
         h, w = residual.shape[:2]
-        xs = np.arange(w, dtype=np.float32)[None, :]
-        ys = np.arange(h, dtype=np.float32)[:, None]
+        if xs is None or ys is None:
+            xs = np.arange(w, dtype=np.float32)[None, :]
+            ys = np.arange(h, dtype=np.float32)[:, None]
         mx, my = self(xs + residual[..., 0], ys + residual[..., 1])
         out = np.empty((h, w, 2), np.float32)
         np.subtract(mx, xs, out=out[..., 0])

@@ -27,8 +27,10 @@ from vpcli.core.plane import (
     clean_mask,
     dominant_plane,
     fit_planar_motion,
+    grid_correspondences,
+    grid_flow,
+    grid_points,
     planar_flow_at,
-    sample_correspondences,
 )
 from vpcli.core.potential import control_force, gradient_field, mean_planar_flow_on_plane
 from vpcli.core.records import (
@@ -70,6 +72,9 @@ class PairStart:
     b: ImageU8
     """The frame the flow goes to, as seen (prewarped by the ground's prediction)."""
     flow: FloatArray
+    """The flow from a to b (from a to the prewarped b with a prediction)."""
+    predicted: GroundPrediction | None
+    """The ground's predicted motion b was prewarped by, or None."""
     check: FlowCheck | None
     """The flow-confidence test (None when it is off)."""
     samples: int
@@ -271,9 +276,11 @@ class Pipeline:
         seen_b = b if predicted is None else predicted.warp(b)
         flow = self._flow(a, seen_b)
         check = self._flow_check(a, seen_b, flow)
-        if predicted is not None:
-            flow = predicted.compose(flow)
-        src, dst = sample_correspondences(flow, step_px=p.plane.fit_step_px)
+        step = p.plane.fit_step_px
+        sub = grid_flow(flow, step_px=step)
+        if predicted is not None:  # on the grid only: finish composes the whole flow
+            sub = predicted.compose(sub, *grid_points((h, w), step_px=step))
+        src, dst = grid_correspondences(sub, step_px=step)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
             tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
@@ -296,6 +303,7 @@ class Pipeline:
             a=a,
             b=b,
             flow=flow,
+            predicted=predicted,
             check=check,
             samples=len(src),
             fit=fit,
@@ -310,7 +318,8 @@ class Pipeline:
         pixel coordinates it caches are its own).
         """
         p = self.params
-        cur, a, b, flow, fit = start.cur, start.a, start.b, start.flow, start.fit
+        cur, a, b, fit = start.cur, start.a, start.b, start.fit
+        flow = start.flow if start.predicted is None else start.predicted.compose(start.flow)
         trusted_px = None if start.check is None else start.check.everywhere()
         frame_index, timestamp_ns = start.frame_index, start.timestamp_ns
         backward = p.flow.direction == "backward"

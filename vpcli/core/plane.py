@@ -18,12 +18,31 @@ _CLASSIC_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS}
 
 def sample_correspondences(flow: FloatArray, *, step_px: int) -> tuple[FloatArray, FloatArray]:
     """Return (points at t-1, points at t), each (N, 2) float32, on a grid of the flow."""
-    h, w = flow.shape[:2]
+    return grid_correspondences(grid_flow(flow, step_px=step_px), step_px=step_px)
+
+
+def grid_points(shape: tuple[int, int], *, step_px: int) -> tuple[FloatArray, FloatArray]:
+    """Return the x (1, W') and y (H', 1) pixel coordinates of the sampling grid."""
+    h, w = shape
     off = step_px // 2
-    ys = np.arange(off, h, step_px)
-    xs = np.arange(off, w, step_px)
+    xs = np.arange(off, w, step_px).astype(np.float32)[None, :]
+    ys = np.arange(off, h, step_px).astype(np.float32)[:, None]
+    return xs, ys
+
+
+def grid_flow(flow: FloatArray, *, step_px: int) -> FloatArray:
+    """Return the flow at the sampling grid's points, (H', W', 2)."""
+    off = step_px // 2
+    xs, ys = grid_points(flow.shape[:2], step_px=step_px)
+    return flow[off::step_px, off::step_px][: ys.shape[0], : xs.shape[1]]
+
+
+def grid_correspondences(sub: FloatArray, *, step_px: int) -> tuple[FloatArray, FloatArray]:
+    """Return (points at t-1, points at t) from the flow on the sampling grid."""
+    off = step_px // 2
+    ys = np.arange(off, off + step_px * sub.shape[0], step_px)
+    xs = np.arange(off, off + step_px * sub.shape[1], step_px)
     gx, gy = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
-    sub = flow[off::step_px, off::step_px][: len(ys), : len(xs)]
     src = np.stack([gx, gy], axis=-1).reshape(-1, 2)
     vec = sub.reshape(-1, 2)
     keep = np.isfinite(vec).all(axis=1)
