@@ -393,3 +393,12 @@ def test_the_flow_check_at_the_samples_is_the_check_everywhere_there() -> None:
     iy, ix = (a.ravel() for a in np.mgrid[2:240:4, 1:320:3])
     assert np.array_equal(check.at(ix, iy), everywhere[iy, ix])
     assert 0.05 < everywhere.mean() < 0.95  # both answers occur
+
+
+def test_planar_residuals_convert_as_nan_to_num_did() -> None:
+    from vpcli.core.ground import _float32
+
+    x = np.array([np.nan, np.inf, -np.inf, 0.1, 3.5, -0.0, 1e-320, 1e30])
+    for nan in (np.inf, 0.0):
+        expected = np.nan_to_num(x, nan=nan).astype(np.float32)
+        assert _float32(x, nan=nan).tobytes() == expected.tobytes()

@@ -105,10 +105,17 @@ def planar_residual(matrix: F64, src: FloatArray, dst: FloatArray) -> tuple[Floa
     planar = xy - src
     res = np.hypot(*(dst - xy).T)
     mag = np.hypot(*planar.T)
-    return (
-        np.nan_to_num(res, nan=np.inf).astype(np.float32),
-        np.nan_to_num(mag, nan=0.0).astype(np.float32),
-    )
+    return _float32(res, nan=np.inf), _float32(mag, nan=0.0)
+
+
+def _float32(values: npt.NDArray[np.float64], *, nan: float) -> FloatArray:
+    """Return ``np.nan_to_num(values, nan=nan).astype(np.float32)``, at a fraction of its cost.
+
+    Its +inf becomes the largest float64 there, which is +inf in float32 as it is here.
+    """
+    out = values.astype(np.float32)
+    out[np.isnan(out)] = nan
+    return out
 
 
 def inliers_of(
