@@ -70,7 +70,7 @@ class PairStart:
     a: ImageU8
     """The frame the flow starts from (``cur`` for the backward flow)."""
     b: ImageU8
-    """The frame the flow goes to, as seen (prewarped by the ground's prediction)."""
+    """The frame the flow goes to (``prev`` for the backward flow), not prewarped."""
     flow: FloatArray
     """The flow from a to b (from a to the prewarped b with a prediction)."""
     predicted: GroundPrediction | None
