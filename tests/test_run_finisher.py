@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -121,3 +122,22 @@ def test_a_failed_finisher_raises_at_the_next_put() -> None:
             finisher.put(starts[2])  # type: ignore[arg-type]
             time.sleep(0.01)
     assert isinstance(finisher.close(), OutputError)
+
+
+def test_the_recording_written_from_the_thread_has_every_frame_on_its_timelines(
+    tmp_path: Path,
+) -> None:
+    from tests.test_sink_rerun import column, temporal_chunks
+    from vpcli.sinks import rerun_rrd
+
+    frames = drive(6)
+    path = tmp_path / "analysis.rrd"
+    sink = rerun_rrd.RerunSink(path, recording_name="test", params=PipelineParams())
+    summary, error = run_analysis(frames, Pipeline(PipelineParams(), layers=True), [sink])
+    assert error is None and summary.frames_analysed == 5
+    chunks = temporal_chunks(path)
+    for entity in (rerun_rrd.ENTITY_IMAGE, rerun_rrd.ENTITY_PLANE, rerun_rrd.ENTITY_THETA):
+        batches = chunks["/" + entity]
+        assert sorted(column(batches, rerun_rrd.TIMELINE_FRAME)) == [1, 2, 3, 4, 5]
+        times = column(batches, rerun_rrd.TIMELINE_TIME)
+        assert len(times) == 5
