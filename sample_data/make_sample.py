@@ -33,7 +33,8 @@ CLIP_SETTINGS: dict[str, object] = {
     "control.force_speed_gain": 0.0,
 }
 """The simulator's pipeline defaults the clip was made with (before 2026-12-15: the largest
-plane and the paper's control law, without a turn on the spot), kept so that the clip and the golden analysis made from it stay the same."""
+plane and the paper's control law, without a turn on the spot), kept so that the clip and
+the golden analysis made from it stay the same."""
 
 
 def main() -> None:

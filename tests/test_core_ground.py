@@ -400,5 +400,6 @@ def test_planar_residuals_convert_as_nan_to_num_did() -> None:
 
     x = np.array([np.nan, np.inf, -np.inf, 0.1, 3.5, -0.0, 1e-320, 1e30])
     for nan in (np.inf, 0.0):
-        expected = np.nan_to_num(x, nan=nan).astype(np.float32)
+        with np.errstate(over="ignore"):  # its +inf became the largest float64 first
+            expected = np.nan_to_num(x, nan=nan).astype(np.float32)
         assert _float32(x, nan=nan).tobytes() == expected.tobytes()
