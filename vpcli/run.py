@@ -210,12 +210,14 @@ def run_analysis(
     summary = RunSummary()
     started = time.perf_counter()
     error: BaseException | None = None
-    sums = {"t": 0.0, "r": 0.0}
+    sum_t = 0.0
+    sum_r = 0.0
     last_shape: tuple[int, ...] | None = None
     reasons: Counter[Reason] = Counter()
 
     def written(result: FrameResult) -> None:
         """Count a written result (in the finishing thread)."""
+        nonlocal sum_t, sum_r
         if log.isEnabledFor(logging.DEBUG):
             log.debug(
                 "frame %d at %d ns: %s%s, plane %.3f, T %.4f m, R %.4f rad",
@@ -231,8 +233,8 @@ def run_analysis(
         summary.frames_no_plane += result.status is Status.NO_PLANE
         summary.frames_no_motion += result.status is Status.NO_MOTION
         reasons[result.reason] += 1
-        sums["t"] += result.command.translation_m
-        sums["r"] += result.command.rotation_rad
+        sum_t += result.command.translation_m
+        sum_r += result.command.rotation_rad
 
     with ExitStack() as stack:
         for sink in sinks:
@@ -283,8 +285,8 @@ def run_analysis(
             )
             summary.stop_reason = f"{error}{where}"
     if summary.frames_analysed:
-        summary.mean_translation_m = sums["t"] / summary.frames_analysed
-        summary.mean_rotation_rad = sums["r"] / summary.frames_analysed
+        summary.mean_translation_m = sum_t / summary.frames_analysed
+        summary.mean_rotation_rad = sum_r / summary.frames_analysed
     summary.warnings.extend(diagnose(reasons, summary.frames_analysed))
     if summary.restarts and 2 * summary.restarts >= summary.frames_read:
         summary.warnings.append(

@@ -25,7 +25,12 @@ def spot_turn(command: MotionCommand, params: ControlParams) -> bool:
     """Return True if the command is a turn on the spot: |theta| above ``spot_turn_deg``."""
     if command.force_x == 0.0 and command.force_y == 0.0:
         return False
-    return abs(command.theta_rad) > math.radians(params.spot_turn_deg)
+    return _behind(command.theta_rad, params)
+
+
+def _behind(theta_rad: float, params: ControlParams) -> bool:
+    """Return True if the force points further back than ``spot_turn_deg``: turn on the spot."""
+    return abs(theta_rad) > math.radians(params.spot_turn_deg)
 
 
 def motion_command(force_x: float, force_y: float, params: ControlParams) -> MotionCommand:
@@ -37,7 +42,7 @@ def motion_command(force_x: float, force_y: float, params: ControlParams) -> Mot
     theta = force_angle_rad(force_x, force_y)
     if force_x == 0.0 and force_y == 0.0:
         return STOP
-    if abs(theta) > math.radians(params.spot_turn_deg):  # the force points behind: turn
+    if _behind(theta, params):
         translation, rotation = 0.0, math.copysign(params.max_rotation_rad, theta)
     else:
         translation = params.max_translation_m * math.cos(theta)

@@ -277,10 +277,11 @@ class Pipeline:
         flow = self._flow(a, seen_b)
         check = self._flow_check(a, seen_b, flow)
         step = p.plane.fit_step_px
+        xs, ys = grid_points((h, w), step_px=step)
         sub = grid_flow(flow, step_px=step)
         if predicted is not None:  # on the grid only: finish composes the whole flow
-            sub = predicted.compose(sub, *grid_points((h, w), step_px=step))
-        src, dst = grid_correspondences(sub, step_px=step)
+            sub = predicted.compose(sub, xs, ys)
+        src, dst = grid_correspondences(sub, xs, ys)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
             tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)

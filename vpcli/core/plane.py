@@ -18,7 +18,8 @@ _CLASSIC_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS}
 
 def sample_correspondences(flow: FloatArray, *, step_px: int) -> tuple[FloatArray, FloatArray]:
     """Return (points at t-1, points at t), each (N, 2) float32, on a grid of the flow."""
-    return grid_correspondences(grid_flow(flow, step_px=step_px), step_px=step_px)
+    xs, ys = grid_points(flow.shape[:2], step_px=step_px)
+    return grid_correspondences(grid_flow(flow, step_px=step_px), xs, ys)
 
 
 def grid_points(shape: tuple[int, int], *, step_px: int) -> tuple[FloatArray, FloatArray]:
@@ -31,18 +32,16 @@ def grid_points(shape: tuple[int, int], *, step_px: int) -> tuple[FloatArray, Fl
 
 
 def grid_flow(flow: FloatArray, *, step_px: int) -> FloatArray:
-    """Return the flow at the sampling grid's points, (H', W', 2)."""
+    """Return the flow at the sampling grid's points (:func:`grid_points`), (H', W', 2)."""
     off = step_px // 2
-    xs, ys = grid_points(flow.shape[:2], step_px=step_px)
-    return flow[off::step_px, off::step_px][: ys.shape[0], : xs.shape[1]]
+    return flow[off::step_px, off::step_px]
 
 
-def grid_correspondences(sub: FloatArray, *, step_px: int) -> tuple[FloatArray, FloatArray]:
-    """Return (points at t-1, points at t) from the flow on the sampling grid."""
-    off = step_px // 2
-    ys = np.arange(off, off + step_px * sub.shape[0], step_px)
-    xs = np.arange(off, off + step_px * sub.shape[1], step_px)
-    gx, gy = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+def grid_correspondences(
+    sub: FloatArray, xs: FloatArray, ys: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Return (points at t-1, points at t) from the flow ``sub`` at the grid points (xs, ys)."""
+    gx, gy = np.broadcast_arrays(xs, ys)
     src = np.stack([gx, gy], axis=-1).reshape(-1, 2)
     vec = sub.reshape(-1, 2)
     keep = np.isfinite(vec).all(axis=1)
