@@ -217,8 +217,9 @@ def test_nothing_beyond_the_grounds_vanishing_line_is_ground() -> None:
     horizon = true_horizon(pitch)  # row 67
     # with every inlier counted as telling, the static background above the horizon, which
     # agrees with the floor's vanishing flow there, is connected to the floor's inliers:
-    # only the floor's own vanishing line tells it apart
-    every = FULL.with_overrides({"ground.min_parallax_px": 0.0})
+    # only the floor's own vanishing line tells it apart (and the rival, the static
+    # background's own motion, which is switched off here: test_core_rival.py)
+    every = FULL.with_overrides({"ground.min_parallax_px": 0.0, "ground.rival": False})
     on = run(frames, every)[-1]
     off = run(frames, every.with_overrides({"ground.horizon": False}))[-1]
     assert on.status is Status.OK and on.layers is not None and off.layers is not None

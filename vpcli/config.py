@@ -27,6 +27,7 @@ FlowDirection = Literal["backward", "forward"]
 MotionModel = Literal["affine", "homography"]
 RobustMethod = Literal["ransac", "lmeds", "magsac"]
 PlaneSelection = Literal["ground", "largest"]
+TieBreak = Literal["residual", "share"]
 
 FLOW_METHODS: tuple[str, ...] = get_args(FlowMethod)
 DIS_PRESETS: tuple[str, ...] = get_args(DisPreset)
@@ -34,6 +35,7 @@ FLOW_DIRECTIONS: tuple[str, ...] = get_args(FlowDirection)
 MOTION_MODELS: tuple[str, ...] = get_args(MotionModel)
 ROBUST_METHODS: tuple[str, ...] = get_args(RobustMethod)
 PLANE_SELECTIONS: tuple[str, ...] = get_args(PlaneSelection)
+TIE_BREAKS: tuple[str, ...] = get_args(TieBreak)
 
 
 def _region_rule(region: tuple[float, ...]) -> str | None:
@@ -276,6 +278,48 @@ class GroundParams(_Section):
         "Least share of the region's trusted samples the ground explains.",
         doc="A candidate that explains less is not the ground (unless it continues the "
         "previous frame's ground).",
+        low=0.0,
+        high=1.0,
+    )
+    tie_break: TieBreak = param(
+        "residual",
+        "Among candidates of about equal region support, which is the ground.",
+        doc="`residual`: the one with the smallest median flow residual on the region's "
+        "trusted samples (supports within 0.05 count as equal); `share`: the one that "
+        "explains most of the whole view, which lets a ground that also explains a wall "
+        "ahead win over the floor's own fit.",
+    )
+    rival: bool = param(
+        True,
+        "Pixels that another planar motion explains clearly better are not ground.",
+        doc="A robust fit on the trusted samples above the ground region (two tries, the "
+        "second on what the first left), kept when it explains the region worse than the "
+        "ground does (twice its median residual + 0.3 px) and its horizon is not the "
+        "ground's (a quarter of the height apart): a wall ahead or a facade, not the far "
+        "floor. Where the ground moves at least `min_parallax_px`, plane pixels whose mean "
+        "residual over a 9 px window (trusted pixels only) is under `rival_ratio` times "
+        "the ground's, by `rival_margin_px`, in patches of at least `rival_min_area`, are "
+        "not ground. A wall near the floor moves like the floor within the tolerance.",
+    )
+    rival_ratio: float = param(
+        0.6,
+        "A pixel goes to the rival where its residual is under this share of the ground's.",
+        low=0.0,
+        high=1.0,
+    )
+    rival_margin_px: float = param(
+        0.05,
+        "The rival's residual is also this much smaller than the ground's.",
+        doc="At the reference width, like the tolerance.",
+        unit="px",
+        low=0.0,
+        high=1e3,
+    )
+    rival_min_area: float = param(
+        0.05,
+        "Least share of the image a patch taken by the rival covers.",
+        doc="Smaller patches stay ground: on the street frames they were pieces of road "
+        "beside the pavement or a car.",
         low=0.0,
         high=1.0,
     )

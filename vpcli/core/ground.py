@@ -23,6 +23,11 @@ are left) and the ground is chosen by evidence:
   (connected_top) are not ground: far objects near the focus of expansion pass any
   tolerance test. This is the horizon the pipeline cuts at.
 
+Of candidates with about the same region support (within TIE_SUPPORT_STEP) the one that
+fits the region tightest is the ground (``tie_break``): one that also explains a wall ahead
+explains more of the view but fits the floor worse. Another planar motion in view, the
+rival, takes the pixels it explains clearly better (``core/rival.py``).
+
 All homographies here map the pixels of the frame the flow starts from (frame t for the
 backward flow, the default) to the other frame.
 """
@@ -46,6 +51,10 @@ BoolArray = npt.NDArray[np.bool_]
 SETTLED_SUPPORT = 0.7
 """A valid candidate that continues the prior and explains this share of the region ends the
 search: the sequential robust fits are skipped (they cost most of the time of a frame)."""
+
+TIE_SUPPORT_STEP = 0.05
+"""Region supports (with the continuity bonus) are compared in steps of this size; within
+one step the tie is broken by ``GroundParams.tie_break``."""
 
 MIN_REGION_SAMPLES = 8
 """Fewer trusted samples than this in the ground region are no evidence for or against."""
@@ -87,6 +96,8 @@ class Candidate:
     normal: F64 | None
     valid: bool
     reason: str = ""
+    region_residual_px: float = math.inf
+    """The median flow residual on the region's trusted samples (inf without them)."""
 
 
 def nominal_camera(shape: tuple[int, int]) -> F64:
@@ -299,7 +310,10 @@ def _evaluate(
         if tilt > most:
             valid, reason = False, f"normal {tilt:.0f} deg from the camera's down axis"
     fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
-    return Candidate(fit, origin, support, n_region, share, agrees, row, top, normal, valid, reason)
+    residual = float(np.median(res[region])) if n_region else math.inf
+    return Candidate(
+        fit, origin, support, n_region, share, agrees, row, top, normal, valid, reason, residual
+    )
 
 
 def connected_top(rows_px: FloatArray, *, start_px: float, max_gap_rows: int = 2) -> float | None:
@@ -416,7 +430,11 @@ def candidates(
 
 
 def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
-    """Return the ground among the candidates: the best-supported valid one, or None."""
+    """Return the ground among the candidates: the best-supported valid one, or None.
+
+    Supports within TIE_SUPPORT_STEP of each other are equal; ``ground.tie_break`` decides
+    between them.
+    """
     valid = [c for c in found if c.valid]
     if not valid:
         return None
@@ -425,6 +443,8 @@ def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
 
     def key(c: Candidate) -> tuple[float, float]:
         bonus = ground.continuity_bonus if c.agrees_with_prior else 0.0
+        if ground.tie_break == "residual":
+            return (round((c.region_support + bonus) / TIE_SUPPORT_STEP), -c.region_residual_px)
         return (c.region_support + bonus, c.inlier_share)
 
     best = max(valid, key=key)

@@ -43,6 +43,7 @@ from vpcli.core.records import (
     Status,
 )
 from vpcli.core.refine import fill_unseen, to_forward
+from vpcli.core.rival import cede_to_rival, fit_rival
 from vpcli.errors import UsageError
 
 MIN_PROCESSED_PX = 16
@@ -84,6 +85,8 @@ class PairStart:
     """Rows beyond the ground's horizon, not plane."""
     border_rows: int
     """Rows the repulsive field treats as border (``Pipeline._border_rows``)."""
+    rival: npt.NDArray[np.float64] | None = None
+    """Another planar motion in view, which takes the pixels it explains better (core/rival.py)."""
 
 
 def to_gray(image: np.ndarray) -> ImageU8:
@@ -287,10 +290,11 @@ class Pipeline:
             tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
         )
         chosen: Candidate | None = None
+        rival = None
         if p.ground.select == "largest":
             fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         else:
-            chosen = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
+            chosen, rival = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
             fit = chosen.fit if chosen is not None else None
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
@@ -310,6 +314,7 @@ class Pipeline:
             fit=fit,
             cut_rows=cut,
             border_rows=self._border_rows(cut),
+            rival=rival,
         )
 
     def finish(self, start: PairStart, plane_hook: PlaneHook | None = None) -> FrameResult:
@@ -353,6 +358,16 @@ class Pipeline:
         )
         if trusted_px is not None:
             plane = self._label_untrusted(plane, trusted_px, a, b, fit.matrix)
+        if start.rival is not None:
+            plane = cede_to_rival(
+                plane,
+                safe_flow,
+                (ux, uy),
+                planar_flow_at(start.rival, xs, ys),
+                trusted_px,
+                ground=p.ground,
+                tolerance_scale=self._tolerance_scale(w),
+            )
         if trusted_px is not None and p.plane.clean_px > 0:
             plane = clean_mask(plane, p.plane.clean_px)
         if p.plane.fill_unseen:
@@ -469,8 +484,11 @@ class Pipeline:
         shape: tuple[int, int],
         tol_px: float,
         threshold_px: float,
-    ) -> Candidate | None:
-        """Fit the candidates, choose the ground and update the prior of the next frame."""
+    ) -> tuple[Candidate | None, npt.NDArray[np.float64] | None]:
+        """Fit the candidates, choose the ground and update the prior of the next frame.
+
+        Returns the ground and its rival (``ground.rival``), each None when there is none.
+        """
         p = self.params
         if check is None:
             trusted = np.ones(len(src), bool)
@@ -492,6 +510,17 @@ class Pipeline:
             has_intrinsics=known is not None,
         )
         chosen = choose(found, p.ground)
+        rival = None
+        if chosen is not None and p.ground.rival:
+            rival = fit_rival(
+                samples,
+                chosen,
+                plane=p.plane,
+                threshold_px=threshold_px,
+                tolerance_scale=self._tolerance_scale(shape[1]),
+                shape=shape,
+                region_top=p.ground.region[2],
+            )
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
             line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image
@@ -512,7 +541,7 @@ class Pipeline:
                 self._prior = None
                 self._horizons = []
                 self._lines = []
-        return chosen
+        return chosen, rival
 
     def _label_untrusted(
         self, plane: ImageU8, trusted: BoolArray, a: ImageU8, b: ImageU8, matrix: np.ndarray

@@ -1,0 +1,198 @@
+"""The ground's rival (another planar motion in view) and the tie break among candidates."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from vpcli.config import PipelineParams
+from vpcli.core import Pipeline, Status
+from vpcli.core.ground import Candidate, Samples, choose, horizon_row, planar_residual
+from vpcli.core.records import PlaneFit
+from vpcli.core.rival import cede_to_rival, fit_rival
+from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.render import Renderer
+
+PARAMS = PipelineParams()
+ON = PARAMS.with_overrides({"ground.rival": True})
+OFF = PARAMS.with_overrides({"ground.rival": False})
+
+
+def _wall_drive(frames: int = 12) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Render a drive straight at a wall across the view, from 1.2 m to 0.7 m (image, floor)."""
+    occ = np.zeros((200, 200), bool)
+    occ[:, 100:] = True  # everything from x = 5 m on
+    env = EnvMap(
+        name="wall",
+        occupied=occ,
+        metres_per_pixel=0.05,
+        start=Pose(4.0, 5.0, 0.0),
+        camera=CameraParams(),
+        obstacle_height_m=1.0,
+    )
+    renderer = Renderer(env)
+    out = []
+    for k in range(frames):
+        distance_m = 1.2 * (0.7 / 1.2) ** (k / (frames - 1))
+        frame = renderer.render(Pose(5.0 - distance_m, 5.0, 0.0))
+        out.append((frame.image, frame.floor_mask))
+    return out
+
+
+def _shares(params: PipelineParams, drive: list[tuple[np.ndarray, np.ndarray]]) -> list:
+    """Return (wall share marked plane, floor share marked plane) per pair of the drive."""
+    pipeline = Pipeline(params, layers=True)
+    out = []
+    for k, (image, floor) in enumerate(drive):
+        r = pipeline.step(image, frame_index=k, timestamp_ns=k)
+        if r is None:
+            continue
+        assert r.status is Status.OK and r.layers is not None
+        plane = r.layers.dominant_plane > 0
+        h, w = plane.shape
+        truth = cv2.resize(floor, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        out.append((float(plane[~truth].mean()), float(plane[truth].mean())))
+    return out
+
+
+def test_a_wall_ahead_that_moves_like_the_floor_is_ceded_to_the_rival() -> None:
+    drive = _wall_drive()
+    # the last four pairs: the wall covers 47 % to 54 % of the view
+    with_rival = _shares(ON, drive)[-4:]
+    without = _shares(OFF, drive)[-4:]
+    # the wall near its foot passes the floor's tolerance test: without the rival most of it
+    # is plane, with it a band near the foot is left
+    assert all(wall > 0.55 for wall, _ in without)
+    assert all(wall < 0.35 for wall, _ in with_rival)
+    assert all(floor > 0.9 for _, floor in with_rival)
+
+
+def _homography_samples(
+    lower: np.ndarray, upper: np.ndarray, *, split_row: float = 60.0
+) -> Samples:
+    """Grid samples of a 160x120 frame: rows below ``split_row`` move by ``lower``."""
+    ys, xs = np.mgrid[4:120:8, 4:160:8]
+    src = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)
+    pts = np.concatenate([src, np.ones((len(src), 1), np.float32)], axis=1)
+    dst = np.empty_like(src)
+    for matrix, sel in ((lower, src[:, 1] >= split_row), (upper, src[:, 1] < split_row)):
+        m = pts[sel] @ matrix.T
+        dst[sel] = m[:, :2] / m[:, 2:3]
+    region = (src[:, 1] >= 0.65 * 120) & (src[:, 0] >= 32) & (src[:, 0] <= 128)
+    return Samples(src, dst, np.ones(len(src), bool), region)
+
+
+def _floor_homography(step: float, pitch_deg: float = 0.0) -> np.ndarray:
+    """The homography of a floor 1 unit below a camera pitched down, moving forward (f 150)."""
+    k = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])
+    p = math.radians(pitch_deg)
+    n = np.array([0.0, math.cos(p), math.sin(p)])  # the floor's normal in the camera frame
+    t = -step * np.array([0.0, -math.sin(p), math.cos(p)])  # the scene moves towards it
+    h = k @ (np.eye(3) + np.outer(t, n)) @ np.linalg.inv(k)
+    return np.asarray(h / h[2, 2])
+
+
+def _wall_homography(step: float, distance: float) -> np.ndarray:
+    """The homography of a wall ``distance`` ahead, the camera moving at it by ``step``."""
+    k = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])
+    n = np.array([0.0, 0.0, 1.0]) / distance
+    t = np.array([0.0, 0.0, -step])
+    h = k @ (np.eye(3) + np.outer(t, n)) @ np.linalg.inv(k)
+    return np.asarray(h / h[2, 2])
+
+
+def _ground(matrix: np.ndarray, samples: Samples, *, horizon: bool = True) -> Candidate:
+    """A ground candidate of the given motion, with its horizon from the homography."""
+    row = horizon_row(matrix, column_px=79.5, centre_row_px=59.5) if horizon else None
+    fit = PlaneFit(matrix=matrix, model="homography", inlier_fraction=1.0)
+    return Candidate(
+        fit, "region", 1.0, int(samples.region.sum()), 1.0, False, row, None, None, True
+    )
+
+
+def test_the_rival_is_the_wall_above_the_region_and_not_the_far_floor() -> None:
+    floor, wall = _floor_homography(0.2), _wall_homography(0.2, 6.0)
+    common = {
+        "plane": PARAMS.plane,
+        "threshold_px": 0.3,
+        "tolerance_scale": 1.0,
+        "shape": (120, 160),
+        "region_top": 0.65,
+    }
+    with_wall = _homography_samples(floor, wall)
+    rival = fit_rival(with_wall, _ground(floor, with_wall), **common)  # type: ignore[arg-type]
+    assert rival is not None
+    upper = with_wall.src[:, 1] < 60
+    residual, _ = planar_residual(rival, with_wall.src[upper], with_wall.dst[upper])
+    assert float(residual.max()) < 0.3  # it moves the wall's samples as the wall does
+    # the view above the region is floor too: the fit there is the ground again
+    only_floor = _homography_samples(floor, floor)
+    assert fit_rival(only_floor, _ground(floor, only_floor), **common) is None  # type: ignore[arg-type]
+    # also when the ground's horizon is unknown: the fit explains the region as well
+    unknown = _ground(floor, only_floor, horizon=False)
+    assert fit_rival(only_floor, unknown, **common) is None  # type: ignore[arg-type]
+    # the far floor fitted apart explains the region worse, but it has the ground's horizon
+    # (a camera pitched 30 deg down: the whole view is floor)
+    near, far = _floor_homography(0.2, 30.0), _floor_homography(0.3, 30.0)
+    apart = _homography_samples(near, far)
+    assert fit_rival(apart, _ground(near, apart), **common) is None  # type: ignore[arg-type]
+
+
+def _flows(shape: tuple[int, int], dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return constant planar flows (x, y) of dx pixels to the right."""
+    return np.full(shape, dx, np.float32), np.zeros(shape, np.float32)
+
+
+def test_the_rival_takes_only_large_patches_it_explains_clearly_better() -> None:
+    shape = (120, 160)
+    ground, rival = _flows(shape, 2.0), _flows(shape, 2.6)
+    flow = np.zeros((*shape, 2), np.float32)
+    flow[..., 0] = 2.0
+    flow[:40, :80, 0] = 2.6  # a large patch moves like the rival (a sixth of the image)
+    flow[95:115, 135:155, 0] = 2.6  # a small one too (2 % of the image)
+    plane = np.full(shape, 255, np.uint8)  # both within the ground's tolerance, say
+    out = cede_to_rival(plane, flow, ground, rival, None, ground=PARAMS.ground, tolerance_scale=1.0)
+    assert (out[5:35, 5:75] == 0).all()
+    assert (out[95:115, 135:155] == 255).all()  # under rival_min_area
+    assert (out[60:, :] == 255).all()
+    # untrusted pixels are not compared: the patch's flow there decides nothing
+    trusted = np.ones(shape, bool)
+    trusted[:40, :80] = False
+    trusted[:40:2, :80:2] = True  # a quarter is trusted: too few to compare
+    kept = cede_to_rival(
+        plane, flow, ground, rival, trusted, ground=PARAMS.ground, tolerance_scale=1.0
+    )
+    assert (kept[5:35, 5:75] == 255).all()
+    # where the ground barely moves nothing can be told
+    still = _flows(shape, 0.2), _flows(shape, 0.8)
+    slow = flow.copy()
+    slow[..., 0] -= 1.8
+    quiet = cede_to_rival(
+        plane, slow, still[0], still[1], None, ground=PARAMS.ground, tolerance_scale=1.0
+    )
+    assert (quiet == 255).all()
+
+
+def test_equal_support_goes_to_the_tighter_fit_on_the_region() -> None:
+    fit = PlaneFit(matrix=np.eye(3), model="homography", inlier_fraction=1.0)
+
+    def candidate(origin: str, support: float, share: float, residual: float) -> Candidate:
+        return Candidate(
+            fit, origin, support, 50, share, True, None, None, None, True, "", residual
+        )
+
+    # the prior also explains a wall ahead (more of the view), the region's own fit is tighter
+    region = candidate("region", 1.0, 0.8, 0.1)
+    prior = candidate("prior", 1.0, 1.0, 0.3)
+    assert choose([region, prior], PARAMS.ground) is region
+    share = PARAMS.ground.__class__(tie_break="share")
+    assert choose([region, prior], share) is prior
+    # a clearly better-supported candidate wins whatever its residual
+    better = candidate("sequential", 1.0, 0.5, 0.5)
+    worse = candidate("region", 0.8, 0.9, 0.05)
+    assert choose([better, worse], PARAMS.ground) is better
+    assert math.isinf(
+        Candidate(fit, "x", 0, 0, 0, False, None, None, None, True).region_residual_px
+    )
