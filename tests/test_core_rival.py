@@ -196,3 +196,31 @@ def test_equal_support_goes_to_the_tighter_fit_on_the_region() -> None:
     assert math.isinf(
         Candidate(fit, "x", 0, 0, 0, False, None, None, None, True).region_residual_px
     )
+
+
+def test_at_twice_the_reference_width_the_rival_takes_the_same_patch() -> None:
+    shape = (120, 160)
+    flow = np.zeros((*shape, 2), np.float32)
+    flow[..., 0] = 2.0
+    flow[:40, :80, 0] = 2.6
+    plane = np.full(shape, 255, np.uint8)
+    ground, rival = _flows(shape, 2.0), _flows(shape, 2.6)
+    once = cede_to_rival(
+        plane, flow, ground, rival, None, ground=PARAMS.ground, tolerance_scale=1.0
+    )
+
+    def twice(a: np.ndarray) -> np.ndarray:
+        return np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)
+
+    # the same scene at 320x240: every flow twice as long, compared on every second pixel
+    big = cede_to_rival(
+        twice(plane),
+        twice(flow) * 2,
+        (twice(ground[0]) * 2, twice(ground[1]) * 2),
+        (twice(rival[0]) * 2, twice(rival[1]) * 2),
+        None,
+        ground=PARAMS.ground,
+        tolerance_scale=2.0,
+    )
+    assert big.shape == (240, 320)
+    assert np.array_equal(big, twice(once))

@@ -12,6 +12,8 @@ Its homographies map the pixels of the frame the flow starts from, like the grou
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -45,6 +47,9 @@ MIN_TRUSTED_SHARE = 0.3
 MAX_RESIDUAL_PX = 10.0
 """Residuals are clipped here before they are averaged: one wild flow does not decide."""
 
+MAX_SAMPLES = 300
+"""The rival is fitted on at most this many samples, taken evenly (a 160x120 frame has 300)."""
+
 
 def fit_rival(
     samples: Samples,
@@ -73,7 +78,10 @@ def fit_rival(
     for _ in range(TRIES):
         if int(left.sum()) < 8:
             return None
-        fit = fit_planar_motion(src[left], dst[left], plane, threshold_px=threshold_px)
+        chosen = np.flatnonzero(left)
+        if len(chosen) > MAX_SAMPLES:  # evenly: the robust fit's cost grows with them
+            chosen = chosen[:: math.ceil(len(chosen) / MAX_SAMPLES)]
+        fit = fit_planar_motion(src[chosen], dst[chosen], plane, threshold_px=threshold_px)
         if fit is None:
             return None
         rival_res, _ = planar_residual(fit.matrix, src[region], dst[region])
@@ -111,17 +119,20 @@ def cede_to_rival(
     ``ground_flow`` and ``rival_flow`` are the planar flows (x, y) of the two motions at
     every pixel; ``trusted`` the flow confidence (None: every pixel is compared).
     """
-    ux, uy = ground_flow
-    vx, vy = rival_flow
-    ground_res = np.minimum(np.hypot(flow[..., 0] - ux, flow[..., 1] - uy), MAX_RESIDUAL_PX)
-    rival_res = np.minimum(np.hypot(flow[..., 0] - vx, flow[..., 1] - vy), MAX_RESIDUAL_PX)
-    k = max(3, round(WINDOW_PX * tolerance_scale) | 1)
+    # compared at about the reference width: every f-th pixel (the window is that wide)
+    f = max(1, int(tolerance_scale))
+    ux, uy = ground_flow[0][::f, ::f], ground_flow[1][::f, ::f]
+    vx, vy = rival_flow[0][::f, ::f], rival_flow[1][::f, ::f]
+    fx, fy = flow[::f, ::f, 0], flow[::f, ::f, 1]
+    ground_res = np.minimum(np.hypot(fx - ux, fy - uy), MAX_RESIDUAL_PX)
+    rival_res = np.minimum(np.hypot(fx - vx, fy - vy), MAX_RESIDUAL_PX)
+    k = max(3, round(WINDOW_PX * tolerance_scale / f) | 1)
     if trusted is None:
         ground_mean = cv2.blur(ground_res, (k, k))
         rival_mean = cv2.blur(rival_res, (k, k))
-        compared = np.ones(plane_mask.shape, bool)
+        compared = np.ones(ground_res.shape, bool)
     else:
-        weight = trusted.astype(np.float32)
+        weight = trusted[::f, ::f].astype(np.float32)
         count = cv2.blur(weight, (k, k))
         compared = count >= MIN_TRUSTED_SHARE
         safe = np.maximum(count, 1e-6)
@@ -129,16 +140,21 @@ def cede_to_rival(
         rival_mean = cv2.blur(rival_res * weight, (k, k)) / safe
     taken = (
         compared
-        & (plane_mask > 0)
+        & (plane_mask[::f, ::f] > 0)
         & (rival_mean < ground.rival_ratio * ground_mean)
         & (ground_mean - rival_mean > ground.rival_margin_px * tolerance_scale)
         & (np.hypot(ux, uy) >= ground.min_parallax_px * tolerance_scale)
     )
+    if not taken.any():
+        return plane_mask
     if ground.rival_min_area > 0.0:
         _, labels, stats, _ = cv2.connectedComponentsWithStats(taken.view(np.uint8), connectivity=4)
         large = stats[:, cv2.CC_STAT_AREA] >= ground.rival_min_area * taken.size
         large[0] = False
         taken = large[labels]
+    if f > 1:
+        h, w = plane_mask.shape
+        taken = np.repeat(np.repeat(taken, f, axis=0), f, axis=1)[:h, :w]
     out: ImageU8 = plane_mask.copy()
     out[taken] = 0
     return out
