@@ -38,6 +38,8 @@ PIECES: dict[str, dict[str, object]] = {
     "without the vanishing-line cut": {"ground.vanishing_line_margin": 1.0},
     "without the normal": {"ground.normal": False},
     "telling inliers by the whole flow": {"ground.translational_parallax": False},
+    "without the rival": {"ground.rival": False},
+    "ties by the share of the view": {"ground.tie_break": "share"},
     "without the prewarp": {"flow.prewarp": False},
     "without the forward-backward check": {"confidence.fb_check": False},
     "without the texture check": {"confidence.texture_min": 0.0},

@@ -42,7 +42,13 @@ def test_options_keep_the_turn_signs_on_a_synthetic_pair(direction: str, fill: b
     """
     left = (slice(30, 210), slice(0, 90))
     a, b = forward_pair(obstacle=left)
-    overrides = {"frames.scale": 1.0, "flow.direction": direction, "plane.fill_unseen": fill}
+    overrides = {
+        "frames.scale": 1.0,
+        "flow.direction": direction,
+        "plane.fill_unseen": fill,
+        # the untrusted edge rows, enclosed by the floor inside the image, would be ground
+        "confidence.enclosed_share": 0.0,
+    }
     params = PipelineParams().with_overrides(overrides)
     assert (params.flow.direction, params.plane.fill_unseen) == (direction, fill)
     pipeline = Pipeline(params, layers=True)

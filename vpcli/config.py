@@ -475,6 +475,17 @@ class ConfidenceParams(_Section):
     photometric_tolerance: float = param(
         6.0, "Tolerance of the photometric test.", unit="gray levels", low=0.0, high=255.0
     )
+    enclosed_share: float = param(
+        0.9,
+        "Untrusted obstacle patches whose border is at least this share ground are ground.",
+        doc="A connected patch of untrusted pixels left obstacle (its flow cannot be "
+        "trusted and the photometric test fails: a lane mark's aperture problem, glare) "
+        "takes the label of the pixels around it when this share of its one-pixel border "
+        "inside the image is ground. A textureless object keeps its trusted edges, which "
+        "disagree with the ground, around it. 0 = off; above 1 never.",
+        low=0.0,
+        high=2.0,
+    )
 
 
 @dataclass(frozen=True)

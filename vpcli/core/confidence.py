@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.core.plane import PLANE
 from vpcli.core.records import FloatArray, ImageU8
 
 BoolArray = npt.NDArray[np.bool_]
@@ -169,3 +170,28 @@ class FlowCheck:
             fb_tolerance_rel=self.fb_tolerance_rel,
             texture_min=self.texture_min,
         )
+
+
+def label_enclosed(plane: ImageU8, untrusted: BoolArray, share: float) -> ImageU8:
+    """Return the plane with the untrusted obstacle patches enclosed by plane set to plane.
+
+    A patch is a connected (8-neighbour) set of untrusted pixels that are 0 in ``plane``;
+    its border is the pixels next to it, inside the image. It becomes plane when at least
+    ``share`` of its border is plane. A pixel next to two patches counts for the one with
+    the larger label.
+    """
+    holes = (untrusted & (plane == 0)).view(np.uint8)
+    n, labels = cv2.connectedComponents(holes, connectivity=8)
+    if n <= 1:
+        return plane
+    # float32 holds the labels exactly (fewer than 2**24 pixels); dilate spreads the largest
+    grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))
+    border = (holes == 0) & (grown > 0)
+    owner = grown[border].astype(np.intp)
+    total = np.bincount(owner, minlength=n)
+    ground = np.bincount(owner, weights=plane[border] > 0, minlength=n)
+    enclosed = (total > 0) & (ground >= share * np.maximum(total, 1))
+    enclosed[0] = False
+    out: ImageU8 = plane.copy()
+    out[enclosed[labels]] = PLANE
+    return out

@@ -12,7 +12,12 @@ import numpy.typing as npt
 
 from vpcli.config import PipelineParams
 from vpcli.core.camera import CameraIntrinsics, plane_normal
-from vpcli.core.confidence import FlowCheck, photometric_error, texture_strength
+from vpcli.core.confidence import (
+    FlowCheck,
+    label_enclosed,
+    photometric_error,
+    texture_strength,
+)
 from vpcli.core.control import STOP, motion_command
 from vpcli.core.flow import FlowEstimator, GroundPrediction, make_flow
 from vpcli.core.ground import (
@@ -546,7 +551,11 @@ class Pipeline:
     def _label_untrusted(
         self, plane: ImageU8, trusted: BoolArray, a: ImageU8, b: ImageU8, matrix: np.ndarray
     ) -> ImageU8:
-        """Return the plane where untrusted pixels take the photometric test's answer."""
+        """Return the plane where untrusted pixels take the photometric test's answer.
+
+        Untrusted patches that fail it but are enclosed by ground take the ground's label
+        (``confidence.enclosed_share``).
+        """
         c = self.params.confidence
         out: ImageU8 = plane.copy()
         untrusted = ~trusted
@@ -556,6 +565,8 @@ class Pipeline:
             out[photo_ok] = 255
         else:
             out[untrusted] = 0
+        if 0.0 < c.enclosed_share <= 1.0:
+            out = label_enclosed(out, untrusted, c.enclosed_share)
         return out
 
     def _without_plane(
