@@ -280,6 +280,46 @@ def test_mcap_ros2_support_decodes_every_message(ros2_run: Path) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("n_points", [0, 1, 2, 7, 120])
+@pytest.mark.parametrize("timestamp_ns", [0, 123_456_789, 1_765_000_000_987_654_321])
+def test_annotations_in_cdr_are_what_mcap_ros2_encodes(n_points: int, timestamp_ns: int) -> None:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from vpcli.sinks.ros2_log import ANNOTATIONS_MSGDEF, annotations_cdr, annotations_message
+
+    name = "foxglove_msgs/msg/ImageAnnotations"
+    encode = serialize_dynamic(name, ANNOTATIONS_MSGDEF)[name]
+    points = np.random.default_rng(n_points).normal(size=(n_points, 2)) * 80.0
+    color = (0.1, 0.7, 0.3, 0.9)
+    expected = bytes(encode(annotations_message(timestamp_ns, points, color)))
+    assert annotations_cdr(timestamp_ns, points, color) == expected
+
+
+def test_ros2_field_messages_are_the_same_without_the_direct_path(
+    drive_video: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where mcap_ros2's writer cannot take encoded bytes, its encoder writes the same file."""
+    from mcap.reader import make_reader
+
+    from vpcli.sinks.ros2_log import Ros2McapSink
+
+    def messages(path: Path) -> dict[str, list[tuple[int, int, int, bytes]]]:
+        out: dict[str, list[tuple[int, int, int, bytes]]] = {}
+        with path.open("rb") as f:
+            for _s, channel, m in make_reader(f).iter_messages(log_time_order=True):
+                record = (m.log_time, m.publish_time, m.sequence, bytes(m.data))
+                out.setdefault(channel.topic, []).append(record)
+        return out
+
+    args = ["--no-rrd", "--layers", "--ros2"]
+    assert analyze(str(drive_video), "-o", str(tmp_path / "direct"), *args).exit_code == 0
+    monkeypatch.setattr(Ros2McapSink, "_put_cdr", lambda *a, **k: False)
+    assert analyze(str(drive_video), "-o", str(tmp_path / "encoder"), *args).exit_code == 0
+    direct = messages(tmp_path / "direct" / "analysis.mcap")
+    assert direct == messages(tmp_path / "encoder" / "analysis.mcap")
+    assert len(direct["/vp/field/potential"]) == 11
+
+
 def test_export_reads_a_ros2_mcap_back_to_the_csv(ros2_run: Path) -> None:
     """``vpcli export`` gives the CSV back byte for byte from a --ros2 MCAP too."""
     result = runner.invoke(app, ["export", str(ros2_run / "ros2" / "analysis.mcap")])

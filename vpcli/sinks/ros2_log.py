@@ -14,6 +14,7 @@ Every header stamp, log time and publish time is the frame's ``timestamp_ns``.
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -199,9 +200,9 @@ class Ros2McapSink(McapSinkBase):
                 }
                 self._put(PLANE_TOPIC, t, image)
                 for name, points in field_segments(lay, self.grid_step_px).items():
-                    self._put(
-                        FIELD_TOPICS[name], t, annotations_message(t, points, FIELD_COLORS[name])
-                    )
+                    topic, color = FIELD_TOPICS[name], FIELD_COLORS[name]
+                    if not self._put_cdr(topic, t, annotations_cdr(t, points, color)):
+                        self._put(topic, t, annotations_message(t, points, color))
         except ValueError as exc:
             raise OutputError(f"cannot write {self.path}: {exc}") from exc
         except OSError as exc:
@@ -213,6 +214,62 @@ class Ros2McapSink(McapSinkBase):
         self._writer.write_message(
             topic, self._schemas[topic], message, log_time=t, publish_time=t, sequence=self._seq
         )
+
+    def _put_cdr(self, topic: str, t: int, data: bytes) -> bool:
+        """Add one message already encoded in CDR; False where the writer cannot take it.
+
+        mcap_ros2's encoder builds each field in Python (8 ms a frame for the arrows' points);
+        this goes to the MCAP writer it wraps, through the channel it would have registered.
+        """
+        inner = getattr(self._writer, "_writer", None)
+        channels = getattr(self._writer, "_channel_ids", None)
+        if inner is None or not isinstance(channels, dict):
+            return False
+        if topic not in channels:
+            channels[topic] = inner.register_channel(
+                topic=topic, message_encoding="cdr", schema_id=self._schemas[topic].id
+            )
+        inner.add_message(
+            channel_id=channels[topic],
+            log_time=t,
+            publish_time=t,
+            sequence=self._seq,
+            data=data,
+        )
+        return True
+
+
+def annotations_cdr(
+    timestamp_ns: int, points: np.ndarray, color: tuple[float, float, float, float]
+) -> bytes:
+    """Return :func:`annotations_message` encoded in CDR, as mcap_ros2 encodes it.
+
+    Little-endian CDR (encapsulation 0x0001): each primitive is aligned to its size,
+    counted from after the 4-byte encapsulation header; sequences are a uint32 length
+    and their elements.
+    """
+    sec, nanosec = divmod(int(timestamp_ns), NS_PER_S)
+    out = bytearray(b"\x00\x01\x00\x00")
+
+    def put(fmt: str, *values: float) -> None:
+        size = struct.calcsize("<" + fmt[0])
+        out.extend(b"\x00" * (-(len(out) - 4) % size))
+        out.extend(struct.pack("<" + fmt, *values))
+
+    put("I", 0)  # circles
+    put("I", 1)  # points: one PointsAnnotation
+    put("iI", sec, nanosec)  # its timestamp
+    put("B", LINE_LIST)  # type
+    put("I", len(points))
+    if len(points):
+        out.extend(b"\x00" * (-(len(out) - 4) % 8))
+        out.extend(np.ascontiguousarray(points, dtype="<f8").tobytes())
+    put("dddd", *color)  # outline_color
+    put("I", 0)  # outline_colors
+    put("dddd", 0.0, 0.0, 0.0, 0.0)  # fill_color
+    put("d", 1.0)  # thickness
+    put("I", 0)  # texts
+    return bytes(out)
 
 
 def annotations_message(
