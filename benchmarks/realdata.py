@@ -311,9 +311,12 @@ def markdown(results: dict[str, dict[str, ClipResult]], command: str, pictures: 
         "The clips are in `../shared/realdata/` (see its README). They are not a held-out set:",
         "the CamVid frames chose the prewarp thresholds, the settled-support share, the",
         "vanishing-line margin and `ground.min_parallax_px` (docs/method.md), the rotation-free",
-        "parallax of the telling inliers was found by looking at OpenBot frames in a turn, and",
-        "the ground finder's earlier defaults were set while looking at all three clips, so",
-        "these figures are optimistic; held-out sequences are measured outside the repository.",
+        "parallax of the telling inliers was found by looking at OpenBot frames in a turn, the",
+        "rival's small-patch limit (`ground.rival_min_area`) was set on the CamVid frames, the",
+        "enclosed untrusted patches were measured on all three (they act on OpenBot's track",
+        "lines), and the ground finder's earlier defaults were set while looking at all three",
+        "clips, so these figures are optimistic; held-out sequences are measured outside the",
+        "repository.",
         "",
         "| setting | CamVid IoU ground | CamVid IoU road | CamVid ok | dashcam lane plane "
         "| dashcam sky plane | dashcam ok | OpenBot lower half plane | OpenBot top rows plane "
