@@ -12,6 +12,7 @@ Its homographies map the pixels of the frame the flow starts from, like the grou
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -50,6 +51,12 @@ MAX_RESIDUAL_PX = 10.0
 MAX_SAMPLES = 300
 """The rival is fitted on at most this many samples, taken evenly (a 160x120 frame has 300)."""
 
+RANSAC_ITERATIONS = 100
+"""The rival's robust fits draw at most this many samples of four (the ground's: 500): they
+find a motion that holds half the samples above the region with 99.8 % confidence, 40 %
+with 92 %. On the clips and rendered scenes no measure moved by more than 0.002 against
+500, at about 0.5 ms a frame less."""
+
 
 def fit_rival(
     samples: Samples,
@@ -74,6 +81,9 @@ def fit_rival(
     ground_res, _ = planar_residual(ground_fit.fit.matrix, src[region], dst[region])
     least = DISTINCT_FACTOR * float(np.median(ground_res)) + DISTINCT_PX * tolerance_scale
     left = trusted & (src[:, 1] < region_top * shape[0])
+    drawing = dataclasses.replace(
+        plane, ransac_iterations=min(plane.ransac_iterations, RANSAC_ITERATIONS)
+    )
     centre = ((shape[1] - 1) / 2.0, (shape[0] - 1) / 2.0)
     for _ in range(TRIES):
         if int(left.sum()) < 8:
@@ -81,7 +91,7 @@ def fit_rival(
         chosen = np.flatnonzero(left)
         if len(chosen) > MAX_SAMPLES:  # evenly: the robust fit's cost grows with them
             chosen = chosen[:: math.ceil(len(chosen) / MAX_SAMPLES)]
-        fit = fit_planar_motion(src[chosen], dst[chosen], plane, threshold_px=threshold_px)
+        fit = fit_planar_motion(src[chosen], dst[chosen], drawing, threshold_px=threshold_px)
         if fit is None:
             return None
         rival_res, _ = planar_residual(fit.matrix, src[region], dst[region])
