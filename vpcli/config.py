@@ -293,8 +293,9 @@ class GroundParams(_Section):
         True,
         "Pixels that another planar motion explains clearly better are not ground.",
         doc="A robust fit on the trusted samples above the ground region (two tries of at "
-        "most 100 draws, the second on what the first left), kept when it explains the region worse than the "
-        "ground does (twice its median residual + 0.3 px) and its horizon is not the "
+        "most 100 draws, the second on what the first left), kept when it explains the "
+        "region worse than the ground does (twice its median residual + 0.3 px) and its "
+        "horizon is not the "
         "ground's (a quarter of the height apart): a wall ahead or a facade, not the far "
         "floor. Where the ground moves at least `min_parallax_px`, plane pixels whose mean "
         "residual over a 9 px window (trusted pixels only) is under `rival_ratio` times "
