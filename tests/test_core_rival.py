@@ -140,6 +140,11 @@ def test_the_rival_is_the_wall_above_the_region_and_not_the_far_floor() -> None:
     assert fit_rival(apart, _ground(near, apart), **common) is None  # type: ignore[arg-type]
 
 
+def _shift(dx: float) -> np.ndarray:
+    """Return the homography of a shift by dx pixels to the right."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+
+
 def _flows(shape: tuple[int, int], dx: float) -> tuple[np.ndarray, np.ndarray]:
     """Return constant planar flows (x, y) of dx pixels to the right."""
     return np.full(shape, dx, np.float32), np.zeros(shape, np.float32)
@@ -147,7 +152,7 @@ def _flows(shape: tuple[int, int], dx: float) -> tuple[np.ndarray, np.ndarray]:
 
 def test_the_rival_takes_only_large_patches_it_explains_clearly_better() -> None:
     shape = (120, 160)
-    ground, rival = _flows(shape, 2.0), _flows(shape, 2.6)
+    ground, rival = _flows(shape, 2.0), _shift(2.6)
     flow = np.zeros((*shape, 2), np.float32)
     flow[..., 0] = 2.0
     flow[:40, :80, 0] = 2.6  # a large patch moves like the rival (a sixth of the image)
@@ -166,7 +171,7 @@ def test_the_rival_takes_only_large_patches_it_explains_clearly_better() -> None
     )
     assert (kept[5:35, 5:75] == 255).all()
     # where the ground barely moves nothing can be told
-    still = _flows(shape, 0.2), _flows(shape, 0.8)
+    still = _flows(shape, 0.2), _shift(0.8)
     slow = flow.copy()
     slow[..., 0] -= 1.8
     quiet = cede_to_rival(
@@ -204,7 +209,7 @@ def test_at_twice_the_reference_width_the_rival_takes_the_same_patch() -> None:
     flow[..., 0] = 2.0
     flow[:40, :80, 0] = 2.6
     plane = np.full(shape, 255, np.uint8)
-    ground, rival = _flows(shape, 2.0), _flows(shape, 2.6)
+    ground, rival = _flows(shape, 2.0), _shift(2.6)
     once = cede_to_rival(
         plane, flow, ground, rival, None, ground=PARAMS.ground, tolerance_scale=1.0
     )
@@ -217,7 +222,7 @@ def test_at_twice_the_reference_width_the_rival_takes_the_same_patch() -> None:
         twice(plane),
         twice(flow) * 2,
         (twice(ground[0]) * 2, twice(ground[1]) * 2),
-        (twice(rival[0]) * 2, twice(rival[1]) * 2),
+        _shift(5.2),
         None,
         ground=PARAMS.ground,
         tolerance_scale=2.0,

@@ -368,7 +368,7 @@ class Pipeline:
                 plane,
                 safe_flow,
                 (ux, uy),
-                planar_flow_at(start.rival, xs, ys),
+                start.rival,
                 trusted_px,
                 ground=p.ground,
                 tolerance_scale=self._tolerance_scale(w),

@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
 from vpcli.core.ground import Candidate, Samples, horizon_row, planar_residual
-from vpcli.core.plane import fit_planar_motion
+from vpcli.core.plane import fit_planar_motion, planar_flow_at
 from vpcli.core.records import FloatArray, ImageU8
 
 F64 = npt.NDArray[np.float64]
@@ -118,21 +118,24 @@ def cede_to_rival(
     plane_mask: ImageU8,
     flow: FloatArray,
     ground_flow: tuple[FloatArray, FloatArray],
-    rival_flow: tuple[FloatArray, FloatArray],
+    rival: F64,
     trusted: BoolArray | None,
     *,
     ground: GroundParams,
     tolerance_scale: float,
 ) -> ImageU8:
-    """Return the plane without the patches that the rival explains clearly better.
+    """Return the plane without the patches that the rival motion explains clearly better.
 
-    ``ground_flow`` and ``rival_flow`` are the planar flows (x, y) of the two motions at
-    every pixel; ``trusted`` the flow confidence (None: every pixel is compared).
+    ``ground_flow`` is the ground's planar flow (x, y) at every pixel, ``rival`` the rival's
+    homography; ``trusted`` the flow confidence (None: every pixel is compared).
     """
     # compared at about the reference width: every f-th pixel (the window is that wide)
     f = max(1, int(tolerance_scale))
     ux, uy = ground_flow[0][::f, ::f], ground_flow[1][::f, ::f]
-    vx, vy = rival_flow[0][::f, ::f], rival_flow[1][::f, ::f]
+    h, w = plane_mask.shape
+    columns = np.arange(0, w, f, dtype=np.float32)[None, :]
+    rows = np.arange(0, h, f, dtype=np.float32)[:, None]
+    vx, vy = planar_flow_at(rival, columns, rows)
     fx, fy = flow[::f, ::f, 0], flow[::f, ::f, 1]
     ground_res = np.minimum(np.hypot(fx - ux, fy - uy), MAX_RESIDUAL_PX)
     rival_res = np.minimum(np.hypot(fx - vx, fy - vy), MAX_RESIDUAL_PX)
@@ -163,7 +166,6 @@ def cede_to_rival(
         large[0] = False
         taken = large[labels]
     if f > 1:
-        h, w = plane_mask.shape
         taken = np.repeat(np.repeat(taken, f, axis=0), f, axis=1)[:h, :w]
     out: ImageU8 = plane_mask.copy()
     out[taken] = 0
