@@ -107,9 +107,11 @@ def _ground(matrix: np.ndarray, samples: Samples, *, horizon: bool = True) -> Ca
     """A ground candidate of the given motion, with its horizon from the homography."""
     row = horizon_row(matrix, column_px=79.5, centre_row_px=59.5) if horizon else None
     fit = PlaneFit(matrix=matrix, model="homography", inlier_fraction=1.0)
-    return Candidate(
-        fit, "region", 1.0, int(samples.region.sum()), 1.0, False, row, None, None, True
-    )
+    region = samples.region & samples.trusted
+    res, _ = planar_residual(matrix, samples.src[region], samples.dst[region])
+    n = int(region.sum())
+    median = float(np.median(res))
+    return Candidate(fit, "region", 1.0, n, 1.0, False, row, None, None, True, "", median)
 
 
 def test_the_rival_is_the_wall_above_the_region_and_not_the_far_floor() -> None:

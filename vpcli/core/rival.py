@@ -78,8 +78,7 @@ def fit_rival(
     region = trusted & samples.region
     if int(region.sum()) < 8:
         return None
-    ground_res, _ = planar_residual(ground_fit.fit.matrix, src[region], dst[region])
-    least = DISTINCT_FACTOR * float(np.median(ground_res)) + DISTINCT_PX * tolerance_scale
+    least = DISTINCT_FACTOR * ground_fit.region_residual_px + DISTINCT_PX * tolerance_scale
     left = trusted & (src[:, 1] < region_top * shape[0])
     drawing = dataclasses.replace(
         plane, ransac_iterations=min(plane.ransac_iterations, RANSAC_ITERATIONS)
