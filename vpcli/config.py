@@ -978,6 +978,37 @@ class SimParams:
         low=1,
         high=1_000_000,
     )
+    memory: bool = param(
+        True,
+        "Refuse a step that brings the robot near an obstacle seen standing on the floor lately.",
+        doc="The camera sees the floor only from some distance ahead and within its field of "
+        "view, so an obstacle the robot turned away from or came alongside is out of sight "
+        "while it is closest. The robot remembers where obstacles stood (their feet in the "
+        "plane image), moves the points by its own commands, and turns away on the spot "
+        "instead of a step that would bring its disc within `memory_margin_m` of one "
+        "(`vpcli/sim/memory.py`, docs/simulate.md).",
+    )
+    memory_margin_m: float = param(
+        0.08,
+        "With `memory`, the least gap a step may leave between the disc and a remembered foot.",
+        unit="m",
+        low=0.0,
+        high=10.0,
+    )
+    memory_steps: int = param(
+        150,
+        "With `memory`, steps a foot out of view is remembered.",
+        doc="A foot in view is replaced by what the view shows at every frame with a plane.",
+        low=1,
+        high=1_000_000,
+    )
+    memory_range_m: float = param(
+        1.0,
+        "With `memory`, feet are taken from the view up to this far from the robot's centre.",
+        unit="m",
+        low=0.05,
+        high=100.0,
+    )
     allow_reverse: bool = param(
         False,
         "Execute T < 0 (the camera cannot see behind; off: T is clipped at 0).",

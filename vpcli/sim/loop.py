@@ -18,6 +18,7 @@ from vpcli.config import TrialParams as TrialParams
 from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
+from vpcli.sim.memory import SideMemory
 from vpcli.sim.policy import RobotPolicy
 from vpcli.sim.render import RenderedFrame, Renderer, camera_intrinsics
 from vpcli.sim.robot import first_contact, move
@@ -85,6 +86,30 @@ def plane_corruptor(fraction: float, rng: np.random.Generator) -> PlaneHook:
     return hook
 
 
+def seeing(hook: PlaneHook | None, seen: list[ImageU8]) -> PlaneHook:
+    """Return a plane hook that runs ``hook`` (if any) and appends the plane it returns."""
+
+    def look(plane: ImageU8) -> ImageU8:
+        out = hook(plane) if hook is not None else plane
+        seen.append(out)
+        return out
+
+    return look
+
+
+def side_memory(env: EnvMap, sim: SimParams, pipeline: Pipeline) -> SideMemory:
+    """Return the robot's side memory for the map's camera at the pipeline's processing size."""
+    intrinsics = pipeline.intrinsics or camera_intrinsics(env.camera)
+    return SideMemory(
+        env.camera,
+        intrinsics,
+        radius_m=sim.robot_radius_m,
+        margin_m=sim.memory_margin_m,
+        steps=sim.memory_steps,
+        range_m=sim.memory_range_m,
+    )
+
+
 def perturb(value: float, error: float, rng: np.random.Generator) -> float:
     """Return value * (1 + U(-error, error)); the draw happens even when error is 0."""
     return value * (1.0 + error * (2.0 * float(rng.random()) - 1.0))
@@ -144,20 +169,30 @@ def run(
     pipeline = Pipeline(params, layers=layers, intrinsics=camera_intrinsics(env.camera))
     motion_rng, plane_rng = rng.spawn(2)
     hook = plane_corruptor(sim.plane_error, plane_rng) if sim.plane_error > 0 else None
+    memory = side_memory(env, sim, pipeline) if sim.memory else None
+    seen: list[ImageU8] = []
     pose = start or env.start
     policy = RobotPolicy(sim, params.control)
     for k in range(sim.steps):
         frame = renderer.render(pose)
+        seen.clear()
         result = pipeline.step(
             frame.image,
             frame_index=k,
             timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
-            plane_hook=hook,
+            plane_hook=hook if memory is None else seeing(hook, seen),
         )
         if result is None:
             status, cmd = "start", policy.start()
         else:
             status, cmd = result.status.value, policy.step(result.status, result.command)
+        if memory is not None:
+            if seen:  # the plane the potential was made of (after the plane error)
+                memory.observe(seen[-1])
+            side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
+            if side is not None:
+                cmd = policy.refuse(cmd, side)
+            memory.move(cmd.translation_m, cmd.rotation_rad)  # as commanded: no odometry
         t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)

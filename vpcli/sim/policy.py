@@ -3,7 +3,8 @@
 Beside the control law (``vpcli.core.control``) the robot keeps what one frame cannot:
 the last command (for the fallback), how many steps in a row it has turned on the spot
 (for the forward probes), whether its last step was such a turn (a spot turn keeps its
-direction) and a running reference of the force's size (``control.force_speed_gain``).
+direction) and a running reference of the force's size (``control.force_speed_gain``);
+``refuse`` turns away instead of a step the side memory (``vpcli.sim.memory``) refuses.
 See docs/simulate.md, "The loop".
 """
 
@@ -78,6 +79,13 @@ class RobotPolicy:
             self.spot_steps = 0
             return self._done(Step(cmd.translation_m, rotation, cmd.theta_rad), turning=False)
         return self._done(Step(self._probe(0.0), rotation, cmd.theta_rad), turning=True)
+
+    def refuse(self, step: Step, side: int) -> Step:
+        """Return the step that replaces one the side memory refused: a turn on the spot away
+        from the remembered obstacle on ``side`` (1 left, -1 right)."""
+        return self._done(
+            Step(0.0, -side * self.control.max_rotation_rad, step.theta_rad), turning=True
+        )
 
     def _probe(self, translation_m: float) -> float:
         """Count a step on the spot; return the creep of a probe step, else ``translation_m``."""

@@ -1,0 +1,151 @@
+"""The robot's short memory of where obstacles stand on the floor, for what leaves the view.
+
+The camera sees the floor only from some distance ahead (0.34 m for the default camera)
+and within its field of view, so an obstacle the robot has turned away from, or has come
+alongside, is out of sight while it is closest: a turn on the spot in front of a pillar,
+then a drive past it, scrapes it with the robot's side. The memory keeps the floor points
+where obstacles were seen standing (their feet in the plane image), in the robot's frame,
+moved by the robot's own commands; a step that would bring the robot's disc within a
+margin of one is refused (docs/simulate.md, "The side memory"). It is the robot's, not the
+method's: the core pipeline keeps no such state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from vpcli.config import CameraParams
+from vpcli.core.camera import CameraIntrinsics
+from vpcli.core.records import ImageU8
+
+F64 = npt.NDArray[np.float64]
+
+FOOT_WINDOW = 0.06
+"""Side of the box filter that finds solid obstacle in the plane image, as a share of its
+height (7 px at 120 rows): the plane error's scattered flipped pixels are not obstacles
+(20 % flipped fill 0.6 of a 7 x 7 box with a chance of 3e-10)."""
+FOOT_SHARE = 0.6
+"""Share of obstacle pixels in that box from which a pixel counts as solid obstacle."""
+
+
+class SideMemory:
+    """Floor points (robot frame: x ahead, y left, metres) where obstacles were seen standing."""
+
+    def __init__(
+        self,
+        camera: CameraParams,
+        intrinsics: CameraIntrinsics,
+        *,
+        radius_m: float,
+        margin_m: float,
+        steps: int,
+        range_m: float,
+    ) -> None:
+        """Remember for ``steps`` steps the feet seen up to ``range_m`` ahead of the robot.
+
+        ``intrinsics`` are those of the plane images it will observe (processing size).
+        """
+        self.camera = camera
+        self.intrinsics = intrinsics
+        self.reach_m = radius_m + margin_m
+        self.steps = steps
+        self.range_m = range_m
+        self.points: F64 = np.zeros((0, 2))
+        self.ages = np.zeros(0, np.int64)
+        self._pitch = math.radians(camera.pitch_deg)
+
+    def observe(self, plane: ImageU8) -> None:
+        """Replace what the view now shows: forget the points in it, add the feet it shows."""
+        if len(self.points):
+            keep = ~self.in_view(self.points)
+            self.points, self.ages = self.points[keep], self.ages[keep]
+        feet = self.feet(plane)
+        self.points = np.concatenate([self.points, feet])
+        self.ages = np.concatenate([self.ages, np.zeros(len(feet), np.int64)])
+
+    def move(self, translation_m: float, rotation_rad: float) -> None:
+        """Move the points by a step of the robot (T along heading + R/2, then R); age them."""
+        if not len(self.points):
+            return
+        half = 0.5 * rotation_rad
+        shifted = self.points - translation_m * np.array([math.cos(half), math.sin(half)])
+        c, s = math.cos(rotation_rad), math.sin(rotation_rad)
+        self.points = shifted @ np.array([[c, -s], [s, c]])
+        self.ages = self.ages + 1
+        keep = (self.ages <= self.steps) & (np.hypot(*self.points.T) <= 2.0 * self.range_m)
+        self.points, self.ages = self.points[keep], self.ages[keep]
+
+    def blocking_side(self, translation_m: float, rotation_rad: float) -> int | None:
+        """Return the side (1 left, -1 right) of the nearest point the step would bring the
+        robot's disc nearer than the margin to, or None when the step is free."""
+        if translation_m <= 0.0 or not len(self.points):
+            return None
+        half = 0.5 * rotation_rad
+        centre = translation_m * np.array([math.cos(half), math.sin(half)])
+        before = np.hypot(*self.points.T)
+        after = np.hypot(*(self.points - centre).T)
+        hit = (after < self.reach_m) & (after < before)
+        if not hit.any():
+            return None
+        nearest = self.points[hit][int(np.argmin(after[hit]))]
+        return 1 if nearest[1] >= 0.0 else -1
+
+    def feet(self, plane: ImageU8) -> F64:
+        """Return the floor points where solid obstacle stands lowest in each column of the
+        plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it."""
+        h, w = plane.shape
+        far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
+        top = 0 if self.camera.distortion_k1 else max(0, min(h - 1, math.floor(far)))
+        k = max(3, round(FOOT_WINDOW * h) | 1)
+        # outside the image counts as not obstacle: a reflected border would count the
+        # few pixels of a corner several times, and their noise with them
+        obstacle = (plane[top:] == 0).astype(np.float32)
+        share = cv2.blur(obstacle, (k, k), borderType=cv2.BORDER_CONSTANT)
+        solid = share >= FOOT_SHARE
+        found = solid.any(axis=0)
+        rows = top + (solid.shape[0] - 1 - np.argmax(solid[::-1], axis=0))
+        cols = np.flatnonzero(found).astype(np.float64)
+        if not len(cols):
+            return np.zeros((0, 2))
+        pixels = np.stack([cols, rows[found].astype(np.float64)], axis=1)
+        points = self.to_floor(pixels)
+        return points[np.hypot(*points.T) <= self.range_m]
+
+    def to_floor(self, pixels: F64) -> F64:
+        """Return the floor points (N, 2) that pixels (N, 2: column, row) see; NaN-free rows only."""
+        k = self.intrinsics
+        matrix = np.array([[k.fx_px, 0, k.cx_px], [0, k.fy_px, k.cy_px], [0, 0, 1]], np.float64)
+        dist = np.array([self.camera.distortion_k1, 0.0, 0.0, 0.0, 0.0])
+        norm = cv2.undistortPoints(pixels.reshape(-1, 1, 2), matrix, dist).reshape(-1, 2)
+        xn, yn = norm[:, 0], norm[:, 1]
+        down = math.sin(self._pitch) + yn * math.cos(self._pitch)
+        ok = down > 1e-6
+        t = self.camera.height_m / down[ok]
+        ahead = t * (math.cos(self._pitch) - yn[ok] * math.sin(self._pitch))
+        return np.stack([ahead + self.camera.forward_offset_m, -t * xn[ok]], axis=1)
+
+    def in_view(self, points: F64) -> npt.NDArray[np.bool_]:
+        """Return which floor points (robot frame) the camera sees, up to ``range_m``."""
+        k = self.intrinsics
+        f = points[:, 0] - self.camera.forward_offset_m
+        z = f * math.cos(self._pitch) + self.camera.height_m * math.sin(self._pitch)
+        y = -f * math.sin(self._pitch) + self.camera.height_m * math.cos(self._pitch)
+        x = -points[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xn, yn = x / z, y / z
+            gain = 1.0 + self.camera.distortion_k1 * (xn * xn + yn * yn)
+            u = k.fx_px * xn * gain + k.cx_px
+            v = k.fy_px * yn * gain + k.cy_px
+        near = np.hypot(*points.T) <= self.range_m
+        inside = (u >= 0) & (u <= k.width_px - 1) & (v >= 0) & (v <= k.height_px - 1)
+        return np.asarray((z > 0) & near & inside)
+
+    def _row_at(self, distance_m: float) -> float:
+        """Return the image row of the floor ``distance_m`` ahead of the camera (pinhole)."""
+        k = self.intrinsics
+        depression = math.atan2(self.camera.height_m, distance_m)
+        return k.cy_px + k.fy_px * math.tan(depression - self._pitch)
