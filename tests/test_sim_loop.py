@@ -427,29 +427,35 @@ def test_a_force_of_almost_nothing_does_not_drive_at_full_speed() -> None:
     )
 
 
+PAPER_LAW = {"control.spot_turn_deg": 180.0, "control.force_speed_gain": 0.0}
+
+
 @pytest.mark.parametrize(
-    ("overrides", "collides"),
+    ("overrides", "memory", "collides"),
     [
-        ({}, False),
-        ({"control.force_speed_gain": 0.0}, False),  # the turn on the spot alone
-        ({"control.spot_turn_deg": 180.0, "control.force_speed_gain": 0.0}, True),  # the paper's
+        ({}, False, False),
+        ({"control.force_speed_gain": 0.0}, False, False),  # the turn on the spot alone
+        (PAPER_LAW, False, True),  # the paper's law
+        (PAPER_LAW, True, False),  # the paper's law with the side memory
     ],
 )
 def test_turning_away_from_a_pillar_that_has_left_the_view(
-    overrides: dict[str, object], collides: bool
+    overrides: dict[str, object], memory: bool, collides: bool
 ) -> None:
     # pillar_corridor, seed 2, trial 44, 20 % errors: with the paper's law the robot stops
     # 0.23 m from the pillar with the force behind it (R = Rm sin θ about 0), then drives
     # off at full speed on a force of 0.2 into the pillar, now out of view at its side
     # (collision at step 103); with the turn on the spot beyond 60 degrees it turns away
     # on the spot instead (the scaling of T alone does not save it: collision at step 106).
-    # The trial as it was found: the untrusted patches enclosed by ground, labelled ground
-    # since, change its path (the paper's law then misses the pillar), so they are off here.
+    # The side memory saves the paper's law too: it remembers the pillar's foot and turns
+    # away instead of the step into it. The trial as it was found: the untrusted patches
+    # enclosed by ground, labelled ground since, change its path (the paper's law then
+    # misses the pillar), so they are off here.
     from vpcli.sim.trials import run_trial
 
     root = Path(__file__).resolve().parents[1]
     env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
-    sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2)
+    sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2, memory=memory)
     params = sim_pipeline_params().with_overrides({**overrides, "confidence.enclosed_share": 0.0})
     result, _ = run_trial(
         env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)

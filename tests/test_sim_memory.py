@@ -1,0 +1,150 @@
+"""The robot's side memory: feet of obstacles on rendered truth, its motion, what it refuses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.memory import SideMemory
+from vpcli.sim.render import Renderer, camera_intrinsics
+
+
+def memory_for(camera: CameraParams, *, margin_m: float = 0.08, steps: int = 150) -> SideMemory:
+    """Return a side memory for a rendered camera at full resolution (robot radius 0.2 m)."""
+    return SideMemory(
+        camera, camera_intrinsics(camera), radius_m=0.2, margin_m=margin_m, steps=steps, range_m=1.0
+    )
+
+
+def pillar_map(ahead_m: float, left_m: float, **camera: float) -> EnvMap:
+    """Return an open map with a 0.4 m square pillar whose near face is ``ahead_m`` ahead of
+    the start and whose centre is ``left_m`` to its left."""
+    mpp = 0.02
+    occ = np.zeros((400, 400), bool)
+    x0, y0 = 4.0, 4.0  # the start
+    col0 = round((x0 + ahead_m) / mpp)
+    row_c = round((8.0 - (y0 + left_m)) / mpp)  # rows count down from the top edge
+    occ[row_c - 10 : row_c + 10, col0 : col0 + 20] = True
+    return EnvMap(
+        name="pillar",
+        occupied=occ,
+        metres_per_pixel=mpp,
+        start=Pose(x0, y0, 0.0),
+        camera=CameraParams(**camera),  # type: ignore[arg-type]
+    )
+
+
+@pytest.mark.parametrize(
+    ("pitch_deg", "ahead_m", "left_m"),
+    [(28.0, 0.5, 0.0), (28.0, 0.7, 0.15), (28.0, 0.9, -0.2), (15.0, 0.7, 0.15), (15.0, 0.9, -0.2)],
+)
+def test_the_feet_of_a_rendered_pillar_lie_on_its_near_face(
+    ahead_m: float, left_m: float, pitch_deg: float
+) -> None:
+    env = pillar_map(ahead_m, left_m, pitch_deg=pitch_deg)
+    frame = Renderer(env).render(env.start)
+    memory = memory_for(env.camera)
+    feet = memory.feet(frame.floor_mask)
+    assert len(feet) > 10
+    # most lie on the near face (x = ahead, |y - left| <= 0.2, a map pixel more or less)
+    on_face = (np.abs(feet[:, 0] - ahead_m) < 0.02) & (np.abs(feet[:, 1] - left_m) < 0.22)
+    assert on_face.mean() > 0.8
+    # the others lie on floor the pillar hides: the pitched camera sees its vertical
+    # edges slanted, so a column beside its foot meets its face higher up, and that ray
+    # meets the floor behind the pillar; none lies on free floor in view
+    for foot in feet[~on_face]:
+        ray = np.linspace(0.0, 1.0, 400)[:, None] * foot[None, :]
+        x, y = ray[:, 0], ray[:, 1]
+        hidden = (x > ahead_m - 0.02) & (x < ahead_m + 0.42) & (np.abs(y - left_m) < 0.22)
+        assert hidden.any()
+
+
+def test_no_feet_on_open_floor_with_a_fifth_of_the_plane_flipped() -> None:
+    # at the simulator's processing size (160 x 120: a 7 x 7 box), where the few pixels of
+    # a corner would fill a reflected box often enough to be taken for an obstacle
+    camera = CameraParams(width_px=160, height_px=120, focal_px=150.0)
+    memory = memory_for(camera)
+    rng = np.random.default_rng(0)
+    for _ in range(3000):  # a reflected border finds about 8 in 3000
+        plane = np.full((camera.height_px, camera.width_px), 255, np.uint8)
+        plane[rng.random(plane.shape) < 0.2] = 0
+        assert len(memory.feet(plane)) == 0
+
+
+def test_an_obstacle_across_the_bottom_rows_stands_at_the_nearest_floor_in_view() -> None:
+    camera = CameraParams()
+    memory = memory_for(camera)
+    plane = np.zeros((camera.height_px, camera.width_px), np.uint8)
+    feet = memory.feet(plane)
+    nearest = camera.height_m / math.tan(
+        math.radians(camera.pitch_deg) + math.atan((camera.height_px - 1) / 2 / camera.focal_px)
+    )
+    assert len(feet) >= camera.width_px - 2  # not the corners: outside counts as floor
+    assert feet[:, 0].min() == pytest.approx(nearest, abs=0.01)
+
+
+def test_what_the_camera_sees() -> None:
+    camera = CameraParams()
+    memory = memory_for(camera)
+    inside = np.array([[0.5, 0.0], [0.8, 0.3], [0.4, -0.15]])
+    outside = np.array([[0.0, 0.3], [0.2, 0.0], [0.5, 0.5], [-0.5, 0.0], [1.5, 0.0]])
+    assert memory.in_view(inside).all()
+    assert not memory.in_view(outside).any()
+
+
+def test_the_points_move_with_the_robot() -> None:
+    memory = memory_for(CameraParams())
+    memory.points = np.array([[0.5, 0.0], [0.0, 0.5]])
+    memory.ages = np.zeros(2, np.int64)
+    memory.move(0.1, 0.0)
+    np.testing.assert_allclose(memory.points, [[0.4, 0.0], [-0.1, 0.5]], atol=1e-12)
+    memory.move(0.0, math.pi / 2)  # a quarter turn to the left: ahead is now on the right
+    np.testing.assert_allclose(memory.points, [[0.0, -0.4], [0.5, 0.1]], atol=1e-12)
+    assert memory.ages.tolist() == [2, 2]
+
+
+def test_points_are_forgotten_after_their_steps() -> None:
+    memory = memory_for(CameraParams(), steps=3)
+    memory.points, memory.ages = np.array([[0.0, 0.5]]), np.zeros(1, np.int64)
+    for _ in range(3):
+        memory.move(0.0, 0.0)
+    assert len(memory.points) == 1
+    memory.move(0.0, 0.0)
+    assert len(memory.points) == 0
+
+
+def test_a_view_of_free_floor_forgets_what_it_shows_and_keeps_the_rest() -> None:
+    camera = CameraParams()
+    memory = memory_for(camera)
+    memory.points = np.array([[0.6, 0.0], [0.0, 0.3]])
+    memory.ages = np.array([5, 5])
+    memory.observe(np.full((camera.height_px, camera.width_px), 255, np.uint8))
+    np.testing.assert_allclose(memory.points, [[0.0, 0.3]])
+
+
+def test_a_step_towards_a_remembered_foot_is_refused_and_one_away_is_not() -> None:
+    memory = memory_for(CameraParams())  # reach 0.28 m
+    memory.points, memory.ages = np.array([[0.1, -0.27]]), np.zeros(1, np.int64)
+    assert memory.blocking_side(0.05, 0.0) == -1  # comes to 0.275 m: on the right
+    assert memory.blocking_side(0.0, 0.025) is None  # a turn on the spot
+    memory.points = np.array([[0.1, 0.27]])
+    assert memory.blocking_side(0.05, 0.0) == 1
+    memory.points = np.array([[-0.02, 0.26]])  # within reach, beside and behind: moving
+    assert memory.blocking_side(0.05, 0.0) is None  # away from it is free
+    memory.points = np.array([[0.1, 0.4]])  # passes it 0.4 m off
+    assert memory.blocking_side(0.05, 0.0) is None
+
+
+def test_the_policy_turns_away_from_a_refused_step() -> None:
+    from vpcli.sim.loop import SimParams, sim_pipeline_params
+    from vpcli.sim.policy import RobotPolicy, Step
+
+    control = sim_pipeline_params().control
+    policy = RobotPolicy(SimParams(), control)
+    step = policy.refuse(Step(0.05, 0.01, 0.2), side=1)
+    assert (step.translation_m, step.rotation_rad) == (0.0, -control.max_rotation_rad)
+    assert policy.refuse(step, side=-1).rotation_rad == control.max_rotation_rad
+    assert policy.turning
