@@ -24,7 +24,7 @@ import math
 import multiprocessing
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,7 @@ class Task:
     start_jitter_m: float
     heading_jitter_deg: float
     overrides: tuple[tuple[str, float], ...]
+    sim_overrides: tuple[tuple[str, float], ...] = ()
 
 
 def render_rate(name: str, frames: int = 200) -> float:
@@ -65,13 +66,26 @@ def render_rate(name: str, frames: int = 200) -> float:
     return frames / (time.perf_counter() - t0)
 
 
+def sim_value(key: str, value: float) -> bool | int | float:
+    """Return a number given for a ``SimParams`` field as that field's type (1/0 for a flag)."""
+    types = {f.name: f.type for f in fields(SimParams)}
+    if key not in types:
+        raise SystemExit(f"--set sim.{key}: SimParams has no such field")
+    if types[key] in (bool, "bool"):
+        return bool(value)
+    if types[key] in (int, "int"):
+        return int(value)
+    return value
+
+
 def run_task(task: Task) -> tuple[Task, list[TrialResult], float, int]:
     """Run one chunk of trials; return them with the seconds and steps they took."""
     env = load_map(MAPS_DIR / f"{task.map_name}.png")
     renderer = Renderer(env)
     clearance = clearance_map(env)
     params = sim_pipeline_params().with_overrides(dict(task.overrides))
-    sim = SimParams(steps=task.steps, motion_error=task.error, plane_error=task.error)
+    chosen: dict[str, Any] = {key: sim_value(key, value) for key, value in task.sim_overrides}
+    sim = SimParams(steps=task.steps, motion_error=task.error, plane_error=task.error, **chosen)
     results = []
     t0 = time.perf_counter()
     steps = 0
@@ -149,15 +163,20 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="pipeline parameter override (a number), repeatable",
+        help="pipeline parameter override (a number), repeatable; sim.KEY sets the robot's "
+        "SimParams (1 or 0 for a switch: --set sim.memory=0)",
     )
     args = ap.parse_args(argv)
     if args.quick:
         args.trials, args.steps, args.maps = 2, 15, args.maps[:2]
-    overrides = []
+    overrides, sim_overrides = [], []
     for item in args.set:
         key, _, value = item.partition("=")
-        overrides.append((key, float(value)))
+        if key.startswith("sim."):
+            sim_value(key[4:], float(value))  # fail early on an unknown key
+            sim_overrides.append((key[4:], float(value)))
+        else:
+            overrides.append((key, float(value)))
     errors = [args.error] if args.errors_only else [args.error, 0.0]
     pairs = [(name, error) for error in errors for name in args.maps]
     chunk = max(1, args.chunk)
@@ -172,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             start_jitter_m=args.start_jitter,
             heading_jitter_deg=args.heading_jitter_deg,
             overrides=tuple(overrides),
+            sim_overrides=tuple(sim_overrides),
         )
         for first in range(0, args.trials, chunk)
         for name, error in pairs

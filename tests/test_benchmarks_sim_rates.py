@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -55,3 +57,25 @@ def test_quick_run_in_two_processes_matches_one(tmp_path: Path) -> None:
         assert a["trials"] == 2 and a["steps"] == 15
         for key in ("collision_free", "mean_distance_m", "min_clearance_m", "collided_trials"):
             assert a[key] == b[key]
+
+
+def test_set_sim_keys_reach_the_robots_sim_params(monkeypatch: pytest.MonkeyPatch) -> None:
+    # --set sim.memory=0 gives the trials a SimParams without the side memory
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import sim_rates
+
+    seen = []
+
+    def fake_trial(env, sim, params, trial, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(sim)
+        raise StopIteration
+
+    monkeypatch.setattr(sim_rates, "run_trial", fake_trial)
+    sim_overrides = (("memory", 0.0), ("memory_steps", 7.0))
+    task = sim_rates.Task("wall_ahead", 0.2, 0, 1, 15, 1, 0.0, 0.0, (), sim_overrides)
+    with pytest.raises(StopIteration):
+        sim_rates.run_task(task)
+    assert seen[0].memory is False and seen[0].memory_steps == 7
+    assert seen[0].motion_error == 0.2
+    with pytest.raises(SystemExit, match="no such field"):
+        sim_rates.sim_value("memroy", 0.0)

@@ -97,7 +97,7 @@ class SideMemory:
     def feet(self, plane: ImageU8) -> F64:
         """Return the floor points where solid obstacle stands lowest in each column of the
         plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it."""
-        h, w = plane.shape
+        h = plane.shape[0]
         far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
         top = 0 if self.camera.distortion_k1 else max(0, min(h - 1, math.floor(far)))
         k = max(3, round(FOOT_WINDOW * h) | 1)
@@ -113,10 +113,11 @@ class SideMemory:
             return np.zeros((0, 2))
         pixels = np.stack([cols, rows[found].astype(np.float64)], axis=1)
         points = self.to_floor(pixels)
-        return points[np.hypot(*points.T) <= self.range_m]
+        near: F64 = points[np.hypot(*points.T) <= self.range_m]
+        return near
 
     def to_floor(self, pixels: F64) -> F64:
-        """Return the floor points (N, 2) that pixels (N, 2: column, row) see; NaN-free rows only."""
+        """Return the floor points the pixels (N, 2: column, row) below the horizon see."""
         k = self.intrinsics
         matrix = np.array([[k.fx_px, 0, k.cx_px], [0, k.fy_px, k.cy_px], [0, 0, 1]], np.float64)
         dist = np.array([self.camera.distortion_k1, 0.0, 0.0, 0.0, 0.0])
