@@ -90,8 +90,10 @@ class PairStart:
     """Rows beyond the ground's horizon, not plane."""
     border_rows: int
     """Rows the repulsive field treats as border (``Pipeline._border_rows``)."""
-    rival: npt.NDArray[np.float64] | None = None
-    """Another planar motion in view, which takes the pixels it explains better (core/rival.py)."""
+    rival_from: tuple[Samples, Candidate, float] | None = None
+    """What ``finish`` fits the ground's rival on (core/rival.py): the samples, the chosen
+    ground and the robust fit's threshold; None without a rival to look for. The next
+    frame's ground does not depend on the rival, so it is fitted in ``finish``."""
 
 
 def to_gray(image: np.ndarray) -> ImageU8:
@@ -295,12 +297,14 @@ class Pipeline:
             tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
         )
         chosen: Candidate | None = None
-        rival = None
+        rival_from = None
         if p.ground.select == "largest":
             fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         else:
-            chosen, rival = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
+            chosen, samples = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
             fit = chosen.fit if chosen is not None else None
+            if chosen is not None and p.ground.rival:
+                rival_from = (samples, chosen, threshold)
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
             # applied after fill_unseen: rows beyond the ground's horizon leave the image too
@@ -319,7 +323,7 @@ class Pipeline:
             fit=fit,
             cut_rows=cut,
             border_rows=self._border_rows(cut),
-            rival=rival,
+            rival_from=rival_from,
         )
 
     def finish(self, start: PairStart, plane_hook: PlaneHook | None = None) -> FrameResult:
@@ -363,12 +367,24 @@ class Pipeline:
         )
         if trusted_px is not None:
             plane = self._label_untrusted(plane, trusted_px, a, b, fit.matrix)
-        if start.rival is not None:
+        rival = None
+        if start.rival_from is not None:
+            samples, chosen, threshold_px = start.rival_from
+            rival = fit_rival(
+                samples,
+                chosen,
+                plane=p.plane,
+                threshold_px=threshold_px,
+                tolerance_scale=self._tolerance_scale(w),
+                shape=(h, w),
+                region_top=p.ground.region[2],
+            )
+        if rival is not None:
             plane = cede_to_rival(
                 plane,
                 safe_flow,
                 (ux, uy),
-                start.rival,
+                rival,
                 trusted_px,
                 ground=p.ground,
                 tolerance_scale=self._tolerance_scale(w),
@@ -489,10 +505,10 @@ class Pipeline:
         shape: tuple[int, int],
         tol_px: float,
         threshold_px: float,
-    ) -> tuple[Candidate | None, npt.NDArray[np.float64] | None]:
+    ) -> tuple[Candidate | None, Samples]:
         """Fit the candidates, choose the ground and update the prior of the next frame.
 
-        Returns the ground and its rival (``ground.rival``), each None when there is none.
+        Returns the ground (None when there is none) and the samples it was chosen on.
         """
         p = self.params
         if check is None:
@@ -515,17 +531,6 @@ class Pipeline:
             has_intrinsics=known is not None,
         )
         chosen = choose(found, p.ground)
-        rival = None
-        if chosen is not None and p.ground.rival:
-            rival = fit_rival(
-                samples,
-                chosen,
-                plane=p.plane,
-                threshold_px=threshold_px,
-                tolerance_scale=self._tolerance_scale(shape[1]),
-                shape=shape,
-                region_top=p.ground.region[2],
-            )
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
             line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image
@@ -546,7 +551,7 @@ class Pipeline:
                 self._prior = None
                 self._horizons = []
                 self._lines = []
-        return chosen, rival
+        return chosen, samples
 
     def _label_untrusted(
         self, plane: ImageU8, trusted: BoolArray, a: ImageU8, b: ImageU8, matrix: np.ndarray
