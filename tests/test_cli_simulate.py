@@ -194,7 +194,7 @@ def test_recording_shows_the_map_view_and_entities(room: Path, tmp_path: Path) -
     """simulation.rrd, read back with the rerun SDK: analyze's views plus the map view, and the
     map entities logged on the frame timeline of every step."""
     from tests.test_sink_rerun import blueprint_views, column, temporal_chunks
-    from vpcli.sim.topdown import ENTITY_MAP, ENTITY_MAP_PATH, ENTITY_MAP_ROBOT
+    from vpcli.sim.topdown import ENTITY_MAP, ENTITY_MAP_MEMORY, ENTITY_MAP_PATH, ENTITY_MAP_ROBOT
     from vpcli.sinks.rerun_rrd import ENTITY_CAMERA, ENTITY_IMAGE
 
     out = tmp_path / "out"
@@ -203,7 +203,7 @@ def test_recording_shows_the_map_view_and_entities(room: Path, tmp_path: Path) -
     views = blueprint_views(out / "simulation.rrd")
     assert ("2D", ENTITY_MAP) in views and ("2D", ENTITY_CAMERA) in views
     chunks = temporal_chunks(out / "simulation.rrd")
-    for entity in (ENTITY_MAP_ROBOT, ENTITY_MAP_PATH):
+    for entity in (ENTITY_MAP_ROBOT, ENTITY_MAP_PATH, ENTITY_MAP_MEMORY):
         assert sorted(column(chunks["/" + entity], "frame")) == list(range(10)), entity
     assert sorted(column(chunks["/" + ENTITY_IMAGE], "frame")) == list(range(1, 10))
 

@@ -148,3 +148,43 @@ def test_the_policy_turns_away_from_a_refused_step() -> None:
     assert (step.translation_m, step.rotation_rad) == (0.0, -control.max_rotation_rad)
     assert policy.refuse(step, side=-1).rotation_rad == control.max_rotation_rad
     assert policy.turning
+
+
+def test_to_world_turns_and_shifts_by_the_pose() -> None:
+    from vpcli.sim.memory import to_world
+
+    points = np.array([[1.0, 0.0], [0.0, 0.5]])
+    world = to_world(points, 2.0, 3.0, math.pi / 2)  # facing +y: ahead is +y, left is -x
+    np.testing.assert_allclose(world, [[2.0, 4.0], [1.5, 3.0]], atol=1e-12)
+
+
+def test_the_loop_remembers_the_pillar_ahead_where_it_stands() -> None:
+    # pillar_corridor's pillar covers x 5.8-6.25 m, y 1.55-2.0 m; the robot starts 0.8 m
+    # before its near face, facing it, and drives at it without errors
+    from pathlib import Path
+
+    from vpcli.sim.loop import SimParams, run, sim_pipeline_params
+    from vpcli.sim.maps import load_map
+
+    root = Path(__file__).resolve().parents[1]
+    env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
+    steps = list(
+        run(
+            env,
+            SimParams(steps=5),
+            sim_pipeline_params(),
+            rng=np.random.default_rng(0),
+            start=Pose(5.0, 1.775, 0.0),
+        )
+    )
+    assert all(s.remembered_m is not None for s in steps) and not any(s.refused for s in steps)
+    last = steps[-1].remembered_m
+    assert last is not None and len(last) > 20
+    # the feet come from the detected plane, which reaches a little up the pillar's base
+    # (its foot moves like the floor within the tolerance): 7-23 cm beyond the face
+    assert (last[:, 0] > 5.78).all()  # none in the free floor before the pillar
+    near = (last[:, 0] < 6.1) & (last[:, 1] > 1.5) & (last[:, 1] < 2.05)
+    assert near.mean() > 0.8
+    off = SimParams(steps=2, memory=False)
+    rng = np.random.default_rng(0)
+    assert all(s.remembered_m is None for s in run(env, off, sim_pipeline_params(), rng=rng))

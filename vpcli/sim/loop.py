@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from vpcli.config import PipelineParams
 from vpcli.config import SimParams as SimParams
@@ -18,7 +19,7 @@ from vpcli.config import TrialParams as TrialParams
 from vpcli.core.pipeline import Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
-from vpcli.sim.memory import SideMemory
+from vpcli.sim.memory import SideMemory, to_world
 from vpcli.sim.policy import RobotPolicy
 from vpcli.sim.render import RenderedFrame, Renderer, camera_intrinsics
 from vpcli.sim.robot import first_contact, move
@@ -64,6 +65,10 @@ class SimStep:
     record: StepRecord
     frame: RenderedFrame | None
     result: FrameResult | None
+    remembered_m: npt.NDArray[np.float64] | None = None
+    """The side memory's points at this step, world frame (N, 2: x, y in m); None without it."""
+    refused: bool = False
+    """The side memory refused the policy's step: the robot turned away on the spot instead."""
 
 
 def frame_timestamp_ns(frame_index: int, dt_s: float) -> int:
@@ -176,28 +181,36 @@ def run(
     for k in range(sim.steps):
         frame = renderer.render(pose)
         seen.clear()
-        result = pipeline.step(
-            frame.image,
-            frame_index=k,
-            timestamp_ns=frame_timestamp_ns(k, sim.dt_s),
-            plane_hook=hook if memory is None else seeing(hook, seen),
+        # Pipeline.step, in its two halves: the side memory needs the pair's horizon cut
+        pair = pipeline.begin(
+            frame.image, frame_index=k, timestamp_ns=frame_timestamp_ns(k, sim.dt_s)
         )
+        plane_hook = hook if memory is None else seeing(hook, seen)
+        result = None if pair is None else pipeline.finish(pair, plane_hook)
         if result is None:
             status, cmd = "start", policy.start()
         else:
             status, cmd = result.status.value, policy.step(result.status, result.command)
+        remembered, side = None, None
         if memory is not None:
             if seen:  # the plane the potential was made of (after the plane error)
-                memory.observe(seen[-1])
+                memory.observe(seen[-1], cut_rows=pair.cut_rows if pair is not None else 0)
             side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
             if side is not None:
                 cmd = policy.refuse(cmd, side)
+            remembered = to_world(memory.points, pose.x_m, pose.y_m, pose.heading_rad)
             memory.move(cmd.translation_m, cmd.rotation_rad)  # as commanded: no odometry
         t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
         record = step_record(k, sim.dt_s, pose, clearance, (t_exec, r_exec, theta), status)
-        yield SimStep(record=record, frame=frame, result=result)
+        yield SimStep(
+            record=record,
+            frame=frame,
+            result=result,
+            remembered_m=remembered,
+            refused=side is not None,
+        )
         nxt = move(pose, t_exec, r_exec)
         contact = first_contact(pose, nxt, clearance, radius_m=sim.robot_radius_m)
         if contact is not None:

@@ -58,12 +58,16 @@ class SideMemory:
         self.ages = np.zeros(0, np.int64)
         self._pitch = math.radians(camera.pitch_deg)
 
-    def observe(self, plane: ImageU8) -> None:
-        """Replace what the view now shows: forget the points in it, add the feet it shows."""
+    def observe(self, plane: ImageU8, *, cut_rows: int = 0) -> None:
+        """Replace what the view now shows: forget the points in it, add the feet it shows.
+
+        ``cut_rows`` top rows are beyond the ground's horizon (``PairStart.cut_rows``): not
+        plane, but not seen as obstacle either, so they neither show feet nor free floor.
+        """
         if len(self.points):
-            keep = ~self.in_view(self.points)
+            keep = ~self.in_view(self.points, from_row=cut_rows)
             self.points, self.ages = self.points[keep], self.ages[keep]
-        feet = self.feet(plane)
+        feet = self.feet(plane, cut_rows=cut_rows)
         self.points = np.concatenate([self.points, feet])
         self.ages = np.concatenate([self.ages, np.zeros(len(feet), np.int64)])
 
@@ -94,13 +98,21 @@ class SideMemory:
         nearest = self.points[hit][int(np.argmin(after[hit]))]
         return 1 if nearest[1] >= 0.0 else -1
 
-    def feet(self, plane: ImageU8) -> F64:
+    def feet(self, plane: ImageU8, *, cut_rows: int = 0) -> F64:
         """Return the floor points where solid obstacle stands lowest in each column of the
-        plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it."""
+        plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it.
+
+        Not in the ``cut_rows`` top rows, nor within half the box below them, which the box
+        would fill with their obstacle.
+        """
         h = plane.shape[0]
         far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
         top = 0 if self.camera.distortion_k1 else max(0, min(h - 1, math.floor(far)))
         k = max(3, round(FOOT_WINDOW * h) | 1)
+        if cut_rows > 0:
+            top = max(top, cut_rows + k // 2 + 1)
+        if top >= h:
+            return np.zeros((0, 2))
         # outside the image counts as not obstacle: a reflected border would count the
         # few pixels of a corner several times, and their noise with them
         obstacle = (plane[top:] == 0).astype(np.float32)
@@ -129,8 +141,9 @@ class SideMemory:
         ahead = t * (math.cos(self._pitch) - yn[ok] * math.sin(self._pitch))
         return np.stack([ahead + self.camera.forward_offset_m, -t * xn[ok]], axis=1)
 
-    def in_view(self, points: F64) -> npt.NDArray[np.bool_]:
-        """Return which floor points (robot frame) the camera sees, up to ``range_m``."""
+    def in_view(self, points: F64, *, from_row: int = 0) -> npt.NDArray[np.bool_]:
+        """Return which floor points (robot frame) the camera sees, up to ``range_m``, in the
+        image rows from ``from_row`` down."""
         k = self.intrinsics
         f = points[:, 0] - self.camera.forward_offset_m
         z = f * math.cos(self._pitch) + self.camera.height_m * math.sin(self._pitch)
@@ -142,7 +155,7 @@ class SideMemory:
             u = k.fx_px * xn * gain + k.cx_px
             v = k.fy_px * yn * gain + k.cy_px
         near = np.hypot(*points.T) <= self.range_m
-        inside = (u >= 0) & (u <= k.width_px - 1) & (v >= 0) & (v <= k.height_px - 1)
+        inside = (u >= 0) & (u <= k.width_px - 1) & (v >= from_row) & (v <= k.height_px - 1)
         return np.asarray((z > 0) & near & inside)
 
     def _row_at(self, distance_m: float) -> float:
@@ -150,3 +163,10 @@ class SideMemory:
         k = self.intrinsics
         depression = math.atan2(self.camera.height_m, distance_m)
         return k.cy_px + k.fy_px * math.tan(depression - self._pitch)
+
+
+def to_world(points: F64, x_m: float, y_m: float, heading_rad: float) -> F64:
+    """Return robot-frame points (N, 2: ahead, left) in the world frame of a pose."""
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    world: F64 = points @ np.array([[c, s], [-s, c]]) + np.array([x_m, y_m])
+    return world

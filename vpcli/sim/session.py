@@ -186,7 +186,7 @@ def _first_trial(
                     rrd.write(step.result)
             if rrd is not None and top is not None:
                 rrd.set_time(rec.step, ts)
-                top.log(rec)
+                top.log(rec, remembered_m=step.remembered_m, refused=step.refused)
             return progress(step)
 
         result, records = runner.run(0, on_step, layers=options.rrd)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -27,6 +28,11 @@ ENTITY_MAP_PATH = "map/path"
 """The path travelled so far."""
 ENTITY_MAP_COLLISION = "map/collision"
 """Where the robot touched an obstacle, if it did."""
+ENTITY_MAP_MEMORY = "map/memory"
+"""The side memory's points: where the robot remembers obstacles standing (sim.memory)."""
+
+MEMORY_COLOUR = (150, 60, 200)
+"""The side memory's points, and the robot at a step the memory refused."""
 
 
 def map_view() -> rrb.Spatial2DView:
@@ -45,15 +51,29 @@ class TopDownLogger:
         image = np.where(env.occupied, 0, 255).astype(np.uint8)
         rec.log(ENTITY_MAP_IMAGE, rr.Image(image, color_model="L", draw_order=0.0), static=True)
 
-    def log(self, record: StepRecord) -> None:
-        """Log one step (call after the recording's time is set)."""
+    def log(
+        self,
+        record: StepRecord,
+        *,
+        remembered_m: npt.NDArray[np.float64] | None = None,
+        refused: bool = False,
+    ) -> None:
+        """Log one step (call after the recording's time is set), with the side memory's
+        points (world frame, metres) when the robot has one."""
         c, r = self.env.to_pixel(record.x_m, record.y_m)
+        if remembered_m is not None:
+            mpp, rows = self.env.metres_per_pixel, self.env.occupied.shape[0]
+            pixels = np.column_stack([remembered_m[:, 0] / mpp, rows - remembered_m[:, 1] / mpp])
+            self.rec.log(
+                ENTITY_MAP_MEMORY,
+                rr.Points2D(pixels, radii=[0.5], colors=[MEMORY_COLOUR], draw_order=2.5),
+            )
         self._path.append((c, r))
         self.rec.log(
             ENTITY_MAP_PATH,
             rr.LineStrips2D([self._path], colors=[(30, 90, 230)], radii=[0.6], draw_order=2.0),
         )
-        colour = (230, 40, 40) if record.collided else (255, 160, 0)
+        colour = (230, 40, 40) if record.collided else MEMORY_COLOUR if refused else (255, 160, 0)
         self.rec.log(
             ENTITY_MAP_ROBOT,
             rr.Points2D([(c, r)], radii=[self.radius_px], colors=[colour], draw_order=3.0),
