@@ -188,3 +188,21 @@ def test_the_loop_remembers_the_pillar_ahead_where_it_stands() -> None:
     off = SimParams(steps=2, memory=False)
     rng = np.random.default_rng(0)
     assert all(s.remembered_m is None for s in run(env, off, sim_pipeline_params(), rng=rng))
+
+
+def test_the_rows_beyond_the_horizon_cut_show_no_feet_and_no_free_floor() -> None:
+    # the pipeline sets the rows beyond the ground's horizon to not-plane; they are not an
+    # obstacle standing there (without the cut they gave a line of feet across free floor)
+    camera = CameraParams(width_px=160, height_px=120, focal_px=150.0)
+    memory = memory_for(camera)
+    rng = np.random.default_rng(1)
+    plane = np.full((120, 160), 255, np.uint8)
+    plane[:70] = 0  # cut at row 70, about 0.7 m ahead
+    plane[rng.random(plane.shape) < 0.2] ^= 255  # the plane error
+    assert len(memory.feet(plane)) > 100  # the line
+    assert len(memory.feet(plane, cut_rows=70)) == 0
+    far = memory.to_floor(np.array([[80.0, 60.0]]))  # a point seen in the cut rows
+    assert memory.in_view(far).all() and not memory.in_view(far, from_row=70).any()
+    memory.points, memory.ages = far, np.zeros(1, np.int64)
+    memory.observe(np.full((120, 160), 255, np.uint8), cut_rows=70)
+    assert len(memory.points) == 1  # not seen: kept

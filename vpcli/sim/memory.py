@@ -102,15 +102,13 @@ class SideMemory:
         """Return the floor points where solid obstacle stands lowest in each column of the
         plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it.
 
-        Not in the ``cut_rows`` top rows, nor within half the box below them, which the box
-        would fill with their obstacle.
+        Not in the ``cut_rows`` top rows: the box filter sees only the rows below them.
         """
         h = plane.shape[0]
         far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
         top = 0 if self.camera.distortion_k1 else max(0, min(h - 1, math.floor(far)))
         k = max(3, round(FOOT_WINDOW * h) | 1)
-        if cut_rows > 0:
-            top = max(top, cut_rows + k // 2 + 1)
+        top = max(top, cut_rows)
         if top >= h:
             return np.zeros((0, 2))
         # outside the image counts as not obstacle: a reflected border would count the
