@@ -1,8 +1,9 @@
 """The closed loop: render the camera at the pose, run the core pipeline, move the robot.
 
-Each step k: render frame k at pose k; ``Pipeline.step`` on it gives the command of the
-pair (k-1, k); the robot policy turns it into (T, R); the motion error perturbs them; the
-robot moves to pose k+1 unless the move touches an obstacle, which ends the run.
+Each step k: render frame k at pose k; ``Pipeline.step`` on it (as ``begin`` and
+``finish``) gives the command of the pair (k-1, k); the robot policy turns it into (T, R),
+which the side memory may refuse; the motion error perturbs them; the robot moves to pose
+k+1 unless the move touches an obstacle, which ends the run.
 """
 
 from __future__ import annotations
