@@ -176,7 +176,8 @@ def run(
     motion_rng, plane_rng = rng.spawn(2)
     hook = plane_corruptor(sim.plane_error, plane_rng) if sim.plane_error > 0 else None
     memory = side_memory(env, sim, pipeline) if sim.memory else None
-    seen: list[ImageU8] = []
+    seen: list[ImageU8] = []  # the plane the potential was made of (after the plane error)
+    plane_hook = hook if memory is None else seeing(hook, seen)
     pose = start or env.start
     policy = RobotPolicy(sim, params.control)
     for k in range(sim.steps):
@@ -186,7 +187,6 @@ def run(
         pair = pipeline.begin(
             frame.image, frame_index=k, timestamp_ns=frame_timestamp_ns(k, sim.dt_s)
         )
-        plane_hook = hook if memory is None else seeing(hook, seen)
         result = None if pair is None else pipeline.finish(pair, plane_hook)
         if result is None:
             status, cmd = "start", policy.start()
@@ -194,8 +194,8 @@ def run(
             status, cmd = result.status.value, policy.step(result.status, result.command)
         remembered, side = None, None
         if memory is not None:
-            if seen:  # the plane the potential was made of (after the plane error)
-                memory.observe(seen[-1], cut_rows=pair.cut_rows if pair is not None else 0)
+            if seen and pair is not None:
+                memory.observe(seen[-1], cut_rows=pair.cut_rows)
             side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
             if side is not None:
                 cmd = policy.refuse(cmd, side)
