@@ -302,8 +302,16 @@ def test_simulate_never_writes_over_its_map(tmp_path: Path) -> None:
 # --- simulate under signals --------------------------------------------------------------
 
 
+def _default_signals() -> None:
+    """Give a child the default handling of the signals under test, whatever this process
+    inherited (``nohup`` ignores SIGHUP, a background job SIGINT), which vpcli keeps."""
+    for s in (signal.SIGHUP, signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
+
+
 def _start_simulate(out: Path, *, ignore: tuple[signal.Signals, ...] = ()) -> subprocess.Popen[str]:
     def preexec() -> None:
+        _default_signals()
         for s in ignore:
             signal.signal(s, signal.SIG_IGN)
 
@@ -391,7 +399,7 @@ def test_analyze_stops_on_sighup(clip: Path, tmp_path: Path) -> None:
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "vpcli", "analyze", str(clip), "-o", str(out), "--no-rrd", "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals,
     )  # fmt: skip
     part = out / "analysis.csv.part"
     deadline = time.monotonic() + 60
