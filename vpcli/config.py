@@ -295,10 +295,10 @@ class GroundParams(_Section):
         doc="A robust fit on the trusted samples above the ground region (two tries of at "
         "most 100 draws, the second on what the first left), kept when it explains the "
         "region worse than the ground does (twice its median residual + 0.3 px) and its "
-        "horizon is not the "
-        "ground's (a quarter of the height apart): a wall ahead or a facade, not the far "
-        "floor. Where the ground moves at least `min_parallax_px`, plane pixels whose mean "
-        "residual over a 9 px window (trusted pixels only) is under `rival_ratio` times "
+        "horizon is not the ground's (a quarter of the height apart): a wall ahead or a "
+        "facade, not the far floor. Where the ground moves at least `min_parallax_px`, "
+        "plane pixels whose mean residual over a 9 px window (trusted pixels only) is "
+        "under `rival_ratio` times "
         "the ground's, by `rival_margin_px`, in patches of at least `rival_min_area`, are "
         "not ground. A wall near the floor moves like the floor within the tolerance.",
     )
