@@ -45,6 +45,7 @@ PIECES: dict[str, dict[str, object]] = {
     "without the texture check": {"confidence.texture_min": 0.0},
     "without the photometric test": {"confidence.photometric": False},
     "without the enclosed untrusted patches": {"confidence.enclosed_share": 0.0},
+    "without the patches beyond the ground": {"plane.beyond_share": 0.0},
     "the largest plane instead of the ground": {"ground.select": "largest"},
 }
 """The settings compared: the defaults, and each with one piece switched off."""

@@ -163,7 +163,11 @@ def test_untrusted_textureless_floor_is_not_an_obstacle() -> None:
     a[200:, 100:220] = 90
     b[200:, 100:220] = 90
     on = run([a, b], FULL)[0]
-    off = run([a, b], FULL.with_overrides({"confidence.photometric": False}))[0]
+    # the patch's flow, smoothed in from around it, falls short of the floor's: the patches
+    # beyond the ground would label it too, so they are off for the comparison
+    off = run(
+        [a, b], FULL.with_overrides({"confidence.photometric": False, "plane.beyond_share": 0.0})
+    )[0]
     assert on.layers is not None and off.layers is not None
     patch = (slice(205, 235), slice(110, 210))
     assert (on.layers.dominant_plane[patch] > 0).mean() > 0.9

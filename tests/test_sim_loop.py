@@ -449,14 +449,15 @@ def test_turning_away_from_a_pillar_that_has_left_the_view(
     # on the spot instead (the scaling of T alone does not save it: collision at step 106).
     # The side memory saves the paper's law too: it remembers the pillar's foot and turns
     # away instead of the step into it. The trial as it was found: the untrusted patches
-    # enclosed by ground, labelled ground since, change its path (the paper's law then
-    # misses the pillar), so they are off here.
+    # enclosed by ground, labelled ground since, and the patches beyond the ground, since
+    # too, change its path (the paper's law then misses the pillar), so they are off here.
     from vpcli.sim.trials import run_trial
 
     root = Path(__file__).resolve().parents[1]
     env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
     sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2, memory=memory)
-    params = sim_pipeline_params().with_overrides({**overrides, "confidence.enclosed_share": 0.0})
+    found = {"confidence.enclosed_share": 0.0, "plane.beyond_share": 0.0}
+    params = sim_pipeline_params().with_overrides({**overrides, **found})
     result, _ = run_trial(
         env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
     )

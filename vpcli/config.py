@@ -247,6 +247,38 @@ class PlaneParams(_Section):
         "forward push; see [simulate.md](simulate.md)).",
     )
 
+    beyond_share: float = param(
+        0.9,
+        "Obstacle patches whose flow puts them beyond the ground, enclosed by this share "
+        "of ground, are ground.",
+        doc="The flow of a point nearer than the ground along the same ray (whatever stands "
+        "on it) moves faster than the ground's planar flow there; one beyond it (a light "
+        "mirrored by a glossy floor, a wet road's reflection, a flow that falls short of a "
+        "large displacement) moves slower. A connected obstacle patch below the ground's "
+        "horizon whose one-pixel border inside the image is at least this share ground "
+        "becomes ground when the median of its residual along the planar flow, relative to "
+        "it, lies between `-beyond_rel_max` and `-beyond_rel_min`, and runs along the planar "
+        "flow more than across it (`vpcli/core/beyond.py`). 0 = off (`docs/paper.toml`); "
+        "above 1 never.",
+        low=0.0,
+        high=2.0,
+    )
+    beyond_rel_min: float = param(
+        0.1,
+        "A patch beyond the ground moves at least this share slower than the ground there.",
+        doc="Its median residual along the planar flow, relative to it, is below minus this.",
+        low=0.0,
+        high=1.0,
+    )
+    beyond_rel_max: float = param(
+        0.95,
+        "A patch that moves this much slower than the ground or more is not taken as ground.",
+        doc="It barely moves: far away, or moving with the camera, like a car ahead at the "
+        "same speed, which is an obstacle.",
+        low=0.0,
+        high=1.0,
+    )
+
 
 @dataclass(frozen=True)
 class GroundParams(_Section):

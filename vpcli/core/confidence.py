@@ -172,26 +172,39 @@ class FlowCheck:
         )
 
 
-def label_enclosed(plane: ImageU8, untrusted: BoolArray, share: float) -> ImageU8:
-    """Return the plane with the untrusted obstacle patches enclosed by plane set to plane.
+def enclosed_patches(
+    plane: ImageU8, holes: BoolArray, share: float
+) -> tuple[npt.NDArray[np.int32], BoolArray]:
+    """Return the labels of the patches of ``holes`` and, per label, whether plane encloses it.
 
-    A patch is a connected (8-neighbour) set of untrusted pixels that are 0 in ``plane``;
-    its border is the pixels next to it, inside the image. It becomes plane when at least
-    ``share`` of its border is plane. A pixel next to two patches counts for the one with
-    the larger label.
+    A patch is a connected (8-neighbour) set of ``holes`` pixels; its border is the pixels
+    next to it, inside the image. It is enclosed when at least ``share`` of its border is
+    plane. A pixel next to two patches counts for the one with the larger label. Label 0 (no
+    patch) is never enclosed.
     """
-    holes = (untrusted & (plane == 0)).view(np.uint8)
-    n, labels = cv2.connectedComponents(holes, connectivity=8)
+    n, labels = cv2.connectedComponents(holes.view(np.uint8), connectivity=8)
     if n <= 1:
-        return plane
+        return labels, np.zeros(n, bool)
     # float32 holds the labels exactly (fewer than 2**24 pixels); dilate spreads the largest
     grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))
-    border = (holes == 0) & (grown > 0)
+    border = ~holes & (grown > 0)
     owner = grown[border].astype(np.intp)
     total = np.bincount(owner, minlength=n)
     ground = np.bincount(owner, weights=plane[border] > 0, minlength=n)
     enclosed = (total > 0) & (ground >= share * np.maximum(total, 1))
     enclosed[0] = False
+    return labels, enclosed
+
+
+def label_enclosed(plane: ImageU8, untrusted: BoolArray, share: float) -> ImageU8:
+    """Return the plane with the untrusted obstacle patches enclosed by plane set to plane.
+
+    The patches are the connected sets of untrusted pixels that are 0 in ``plane``; see
+    :func:`enclosed_patches` for when plane encloses one.
+    """
+    labels, enclosed = enclosed_patches(plane, untrusted & (plane == 0), share)
+    if not enclosed.any():
+        return plane
     out: ImageU8 = plane.copy()
     out[enclosed[labels]] = PLANE
     return out

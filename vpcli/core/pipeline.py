@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import PipelineParams
+from vpcli.core.beyond import label_beyond
 from vpcli.core.camera import CameraIntrinsics, plane_normal
 from vpcli.core.confidence import (
     FlowCheck,
@@ -367,6 +368,17 @@ class Pipeline:
         )
         if trusted_px is not None:
             plane = self._label_untrusted(plane, trusted_px, a, b, fit.matrix)
+        if 0.0 < p.plane.beyond_share <= 1.0:
+            plane = label_beyond(
+                plane,
+                safe_flow,
+                ux,
+                uy,
+                cut_rows=start.cut_rows,
+                share=p.plane.beyond_share,
+                rel_min=p.plane.beyond_rel_min,
+                rel_max=p.plane.beyond_rel_max,
+            )
         rival = None
         if start.rival_from is not None:
             samples, chosen, threshold_px = start.rival_from

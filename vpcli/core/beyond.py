@@ -1,0 +1,99 @@
+"""Obstacle patches whose flow puts them beyond the ground: reflections in it, not obstacles.
+
+The paper's test calls obstacle every pixel whose flow differs from the ground's planar flow
+û. The sign of the difference says more. Relative to the ground, the flow of a scene point
+is parallax: it grows with the inverse of the point's depth. Under forward motion, a point
+nearer than the ground along the same ray moves faster than the ground would there, and one
+farther moves slower. Whatever stands on the floor below its horizon occludes the floor
+behind it, so it is nearer. A pixel that moves slower than the ground is seen in or through
+the ground, not on it: a ceiling light mirrored by a glossy floor, a wet road's reflection.
+It is also what a flow that falls short of a large displacement gives.
+
+So ``rel``, the residual along the planar flow relative to it, ``(u - û)·û / |û|²``, is
+positive for what stands on the ground, 0 on the ground, between -1 and 0 beyond it, and
+-1 for what does not move at all: far away, or moving with the camera, like a car ahead at
+the same speed, which is an obstacle. An obstacle patch enclosed by the ground (as
+:func:`vpcli.core.confidence.enclosed_patches` defines it) becomes ground when its median
+``rel`` lies between ``-rel_max`` and ``-rel_min`` and its residual runs along the planar
+flow rather than across it (in a turn the residual of an obstacle need not run along û).
+A drop-off also lies beyond the ground, but seen from the floor it reaches the far side of
+the view and is not enclosed. The rows beyond the ground's horizon count as obstacle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vpcli.core.confidence import enclosed_patches
+from vpcli.core.plane import PLANE
+from vpcli.core.records import FloatArray, ImageU8
+
+MIN_PATCH_PX = 4
+"""Smaller patches are left as they are (too few pixels for a median)."""
+
+
+def relative_parallax(flow: FloatArray, ux: FloatArray, uy: FloatArray) -> FloatArray:
+    """Return ``(u - û)·û / |û|²`` per pixel: the residual along the planar flow, relative.
+
+    NaN where the flow is not finite or the planar flow is zero.
+    """
+    rx, ry = flow[..., 0] - ux, flow[..., 1] - uy
+    norm2 = ux * ux + uy * uy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = (rx * ux + ry * uy) / norm2
+    return np.asarray(np.where(np.isfinite(rel), rel, np.nan), np.float32)
+
+
+def relative_cross(flow: FloatArray, ux: FloatArray, uy: FloatArray) -> FloatArray:
+    """Return ``|(u - û) × û| / |û|²`` per pixel: the residual across the planar flow, relative."""
+    rx, ry = flow[..., 0] - ux, flow[..., 1] - uy
+    norm2 = ux * ux + uy * uy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.abs(rx * uy - ry * ux) / norm2
+    return np.asarray(np.where(np.isfinite(cross), cross, np.nan), np.float32)
+
+
+def label_beyond(
+    plane: ImageU8,
+    flow: FloatArray,
+    ux: FloatArray,
+    uy: FloatArray,
+    *,
+    cut_rows: int,
+    share: float,
+    rel_min: float,
+    rel_max: float,
+) -> ImageU8:
+    """Return the plane with the enclosed obstacle patches beyond the ground set to plane.
+
+    ``flow`` and the planar flow (ux, uy) are measured in the same direction, at the pixels
+    of ``plane``; the rows above ``cut_rows`` are beyond the ground's horizon (obstacle for
+    the enclosure, never changed). See the module's docstring.
+    """
+    h, w = plane.shape
+    holes = plane == 0
+    holes[:cut_rows] = False
+    bounded = plane.copy()
+    bounded[:cut_rows] = 0
+    labels, enclosed = enclosed_patches(bounded, holes, share)
+    if not enclosed.any():
+        return plane
+    ux_full = np.broadcast_to(ux, (h, w))
+    uy_full = np.broadcast_to(uy, (h, w))
+    inside = enclosed[labels]
+    at = labels[inside]
+    rel = relative_parallax(flow[inside], ux_full[inside], uy_full[inside])
+    cross = relative_cross(flow[inside], ux_full[inside], uy_full[inside])
+    take = np.zeros(len(enclosed), bool)
+    for label in np.unique(at):
+        mine = at == label
+        ok = mine & np.isfinite(rel)
+        if int(ok.sum()) < MIN_PATCH_PX:
+            continue
+        median = float(np.median(rel[ok]))
+        take[label] = -rel_max < median < -rel_min and float(np.median(cross[ok])) < -median
+    if not take.any():
+        return plane
+    out: ImageU8 = plane.copy()
+    out[take[labels]] = PLANE
+    return out
