@@ -182,16 +182,17 @@ def enclosed_patches(
     plane. A pixel next to two patches counts for the one with the larger label. Label 0 (no
     patch) is never enclosed.
     """
-    n, labels = cv2.connectedComponents(holes.view(np.uint8), connectivity=8)
+    n, found = cv2.connectedComponents(holes.view(np.uint8), connectivity=8)
+    labels = np.asarray(found, np.int32)
     if n <= 1:
-        return labels, np.zeros(n, bool)
+        return labels, np.zeros(n, np.bool_)
     # float32 holds the labels exactly (fewer than 2**24 pixels); dilate spreads the largest
     grown = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))
     border = ~holes & (grown > 0)
     owner = grown[border].astype(np.intp)
     total = np.bincount(owner, minlength=n)
     ground = np.bincount(owner, weights=plane[border] > 0, minlength=n)
-    enclosed = (total > 0) & (ground >= share * np.maximum(total, 1))
+    enclosed: BoolArray = (total > 0) & (ground >= share * np.maximum(total, 1))
     enclosed[0] = False
     return labels, enclosed
 
