@@ -18,7 +18,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import numpy.typing as npt
 
 from vpcli.core.metrics import FloorScore, score_frame, summarise_scores
 from vpcli.errors import InputError
@@ -129,7 +128,8 @@ def _time_tolerance(stamps: Sequence[int]) -> int:
 
     if len(stamps) < 2:
         return MAX_TIME_TOLERANCE_NS
-    gaps: npt.NDArray[np.int64] = np.diff(np.sort(np.asarray(stamps, dtype=np.int64)))
+    ordered = np.sort(np.asarray(stamps, dtype=np.int64))
+    gaps = ordered[1:] - ordered[:-1]
     gaps = gaps[gaps > 0]
     if len(gaps) == 0:
         return MAX_TIME_TOLERANCE_NS
