@@ -68,8 +68,10 @@ def test_one_run_writes_every_output(room: Path, tmp_path: Path) -> None:
         "clearance_m",
         "collided",
         "status",
+        "refused",
     ]
     assert len(rows) == 10 and rows[0]["status"] == "start"
+    assert {r["refused"] for r in rows} <= {"0", "1"}
     assert [int(r["step"]) for r in rows] == list(range(10))
     assert float(rows[-1]["time_s"]) == pytest.approx(0.9)
     # the camera video: H.264, one frame per step at step * dt

@@ -76,7 +76,18 @@ def step_records() -> list[StepRecord]:
         f = floats(i, 8)
         out.append(
             StepRecord(
-                i, f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], i % 3 == 0, statuses[i % 5]
+                i,
+                f[0],
+                f[1],
+                f[2],
+                f[3],
+                f[4],
+                f[5],
+                f[6],
+                f[7],
+                i % 3 == 0,
+                statuses[i % 5],
+                refused=i % 4 == 1,
             )
         )
     return out

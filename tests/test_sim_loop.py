@@ -458,10 +458,12 @@ def test_turning_away_from_a_pillar_that_has_left_the_view(
     sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2, memory=memory)
     found = {"confidence.enclosed_share": 0.0, "plane.beyond_share": 0.0}
     params = sim_pipeline_params().with_overrides({**overrides, **found})
-    result, _ = run_trial(
+    result, records = run_trial(
         env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
     )
     assert result.collided is collides
+    # the refused steps are in the trajectory (trajectory.csv's refused column)
+    assert any(r.refused for r in records) is memory
 
 
 def test_a_long_turn_on_the_spot_ends() -> None:

@@ -57,6 +57,8 @@ class StepRecord:
     clearance_m: float
     collided: bool
     status: str
+    refused: bool = False
+    """The side memory refused the policy's step here: (T, R) is a turn on the spot instead."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,8 @@ def step_record(
     clearance: Clearance,
     motion: tuple[float, float, float],
     status: str,
+    *,
+    refused: bool = False,
 ) -> StepRecord:
     """Return the record of the pose at frame ``step`` and the motion (T, R, θ) run from it."""
     translation_m, rotation_rad, theta_rad = motion
@@ -147,6 +151,7 @@ def step_record(
         clearance.at(pose.x_m, pose.y_m),
         status == COLLISION,
         status,
+        refused,
     )
 
 
@@ -204,7 +209,9 @@ def run(
         t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
-        record = step_record(k, sim.dt_s, pose, clearance, (t_exec, r_exec, theta), status)
+        record = step_record(
+            k, sim.dt_s, pose, clearance, (t_exec, r_exec, theta), status, refused=side is not None
+        )
         yield SimStep(
             record=record,
             frame=frame,
