@@ -8,7 +8,7 @@ import pytest
 
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline
-from vpcli.core.beyond import label_beyond, relative_cross, relative_parallax
+from vpcli.core.beyond import group_medians, label_beyond, relative_cross, relative_parallax
 from vpcli.sim.appearance import Appearance, Light, TextureSpec
 from vpcli.sim.maps import CameraParams, EnvMap, Pose
 from vpcli.sim.render import Renderer
@@ -156,3 +156,20 @@ def test_highlights_on_a_glossy_floor_become_ground_and_the_box_stays_obstacle()
     assert floor_on > floor_off + 0.05, (floor_on, floor_off)
     assert box_on < box_off + 0.02, (box_on, box_off)
     assert box_on < 0.2
+
+
+def test_group_medians_are_numpys_medians_per_label() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = int(rng.integers(1, 20))
+        labels = rng.integers(0, n, int(rng.integers(0, 300)))
+        values = rng.normal(size=len(labels)).astype(np.float32)
+        values[rng.random(len(values)) < 0.1] = np.nan
+        medians, counts = group_medians(labels, values, n)
+        for k in range(n):
+            mine = values[(labels == k) & np.isfinite(values)]
+            assert counts[k] == len(mine)
+            if len(mine):
+                assert medians[k] == pytest.approx(float(np.median(mine)), abs=1e-6)
+            else:
+                assert np.isnan(medians[k])

@@ -23,6 +23,7 @@ the view and is not enclosed. The rows beyond the ground's horizon count as obst
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from vpcli.core.confidence import enclosed_patches
 from vpcli.core.plane import PLANE
@@ -51,6 +52,24 @@ def relative_cross(flow: FloatArray, ux: FloatArray, uy: FloatArray) -> FloatArr
     with np.errstate(divide="ignore", invalid="ignore"):
         cross = np.abs(rx * uy - ry * ux) / norm2
     return np.asarray(np.where(np.isfinite(cross), cross, np.nan), np.float32)
+
+
+def group_medians(
+    labels: npt.NDArray[np.integer], values: FloatArray, n: int
+) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """Return, per label 0 to n-1, the median of its finite values (NaN: none) and their count."""
+    finite = np.isfinite(values)
+    lab, val = labels[finite], values[finite]
+    order = np.lexsort((val, lab))
+    lab, val = lab[order], val[order]
+    counts = np.bincount(lab, minlength=n)
+    starts = np.cumsum(counts) - counts
+    medians = np.full(n, np.nan, np.float32)
+    has = counts > 0
+    lo = starts[has] + (counts[has] - 1) // 2
+    hi = starts[has] + counts[has] // 2
+    medians[has] = (val[lo] + val[hi]) * np.float32(0.5)
+    return medians, counts
 
 
 def label_beyond(
@@ -84,14 +103,12 @@ def label_beyond(
     at = labels[inside]
     rel = relative_parallax(flow[inside], ux_full[inside], uy_full[inside])
     cross = relative_cross(flow[inside], ux_full[inside], uy_full[inside])
-    take = np.zeros(len(enclosed), bool)
-    for label in np.unique(at):
-        mine = at == label
-        ok = mine & np.isfinite(rel)
-        if int(ok.sum()) < MIN_PATCH_PX:
-            continue
-        median = float(np.median(rel[ok]))
-        take[label] = -rel_max < median < -rel_min and float(np.median(cross[ok])) < -median
+    cross = np.where(np.isfinite(rel), cross, np.nan).astype(np.float32)
+    along, counts = group_medians(at, rel, len(enclosed))
+    across, _ = group_medians(at, cross, len(enclosed))
+    with np.errstate(invalid="ignore"):
+        take = (counts >= MIN_PATCH_PX) & (-rel_max < along) & (along < -rel_min)
+        take &= across < -along
     if not take.any():
         return plane
     out: ImageU8 = plane.copy()
