@@ -8,7 +8,7 @@ import pytest
 
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline
-from vpcli.core.beyond import group_medians, label_beyond, relative_cross, relative_parallax
+from vpcli.core.beyond import group_medians, label_beyond, relative_residual
 from vpcli.sim.appearance import Appearance, Light, TextureSpec
 from vpcli.sim.maps import CameraParams, EnvMap, Pose
 from vpcli.sim.render import Renderer
@@ -48,16 +48,16 @@ def _label(plane: np.ndarray, flow: np.ndarray, share: float = 0.9) -> np.ndarra
     return label_beyond(plane, flow, ux, uy, cut_rows=CUT, share=share, rel_min=0.1, rel_max=0.95)
 
 
-def test_relative_parallax_is_the_residual_along_the_planar_flow() -> None:
+def test_the_relative_residual_along_and_across_the_planar_flow() -> None:
     ux, uy = _planar()
     flow = np.stack([ux, uy], axis=-1)
-    assert np.allclose(relative_parallax(flow * 1.5, ux, uy), 0.5, atol=1e-5)
-    assert np.allclose(relative_parallax(flow * 0.25, ux, uy), -0.75, atol=1e-5)
-    assert np.allclose(relative_parallax(np.zeros_like(flow), ux, uy), -1.0, atol=1e-5)
-    assert np.allclose(relative_cross(flow * 0.5, ux, uy), 0.0, atol=1e-5)
+    assert np.allclose(relative_residual(flow * 1.5, ux, uy)[0], 0.5, atol=1e-5)
+    assert np.allclose(relative_residual(flow * 0.25, ux, uy)[0], -0.75, atol=1e-5)
+    assert np.allclose(relative_residual(np.zeros_like(flow), ux, uy)[0], -1.0, atol=1e-5)
+    assert np.allclose(relative_residual(flow * 0.5, ux, uy)[1], 0.0, atol=1e-5)
     turned = np.stack([-uy, ux], axis=-1)  # the planar flow turned by 90 deg
-    assert np.allclose(relative_cross(turned + flow, ux, uy), 1.0, atol=1e-5)
-    assert np.isnan(relative_parallax(flow, ux * 0, uy * 0)).all()
+    assert np.allclose(relative_residual(turned + flow, ux, uy)[1], 1.0, atol=1e-5)
+    assert all(np.isnan(part).all() for part in relative_residual(flow, ux * 0, uy * 0))
 
 
 @pytest.mark.parametrize("factor", [0.3, 0.5, 0.8])

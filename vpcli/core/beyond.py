@@ -33,25 +33,24 @@ MIN_PATCH_PX = 4
 """Smaller patches are left as they are (too few pixels for a median)."""
 
 
-def relative_parallax(flow: FloatArray, ux: FloatArray, uy: FloatArray) -> FloatArray:
-    """Return ``(u - û)·û / |û|²`` per pixel: the residual along the planar flow, relative.
+def relative_residual(
+    flow: FloatArray, ux: FloatArray, uy: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Return the residual ``u - û`` along and across the planar flow, relative to it.
 
-    NaN where the flow is not finite or the planar flow is zero.
+    Along: ``(u - û)·û / |û|²``; across: ``|(u - û) × û| / |û|²``. Both are NaN where the
+    flow is not finite or the planar flow is zero.
     """
     rx, ry = flow[..., 0] - ux, flow[..., 1] - uy
     norm2 = ux * ux + uy * uy
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel = (rx * ux + ry * uy) / norm2
-    return np.asarray(np.where(np.isfinite(rel), rel, np.nan), np.float32)
-
-
-def relative_cross(flow: FloatArray, ux: FloatArray, uy: FloatArray) -> FloatArray:
-    """Return ``|(u - û) × û| / |û|²`` per pixel: the residual across the planar flow, relative."""
-    rx, ry = flow[..., 0] - ux, flow[..., 1] - uy
-    norm2 = ux * ux + uy * uy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cross = np.abs(rx * uy - ry * ux) / norm2
-    return np.asarray(np.where(np.isfinite(cross), cross, np.nan), np.float32)
+        along = (rx * ux + ry * uy) / norm2
+        across = np.abs(rx * uy - ry * ux) / norm2
+    known = np.isfinite(along) & np.isfinite(across)
+    return (
+        np.asarray(np.where(known, along, np.nan), np.float32),
+        np.asarray(np.where(known, across, np.nan), np.float32),
+    )
 
 
 def group_medians(
@@ -101,9 +100,7 @@ def label_beyond(
     uy_full = np.broadcast_to(uy, (h, w))
     inside = enclosed[labels]
     at = labels[inside]
-    rel = relative_parallax(flow[inside], ux_full[inside], uy_full[inside])
-    cross = relative_cross(flow[inside], ux_full[inside], uy_full[inside])
-    cross = np.where(np.isfinite(rel), cross, np.nan).astype(np.float32)
+    rel, cross = relative_residual(flow[inside], ux_full[inside], uy_full[inside])
     along, counts = group_medians(at, rel, len(enclosed))
     across, _ = group_medians(at, cross, len(enclosed))
     with np.errstate(invalid="ignore"):

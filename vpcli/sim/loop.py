@@ -70,8 +70,11 @@ class SimStep:
     result: FrameResult | None
     remembered_m: npt.NDArray[np.float64] | None = None
     """The side memory's points at this step, world frame (N, 2: x, y in m); None without it."""
-    refused: bool = False
-    """The side memory refused the policy's step: the robot turned away on the spot instead."""
+
+    @property
+    def refused(self) -> bool:
+        """The side memory refused the policy's step: the robot turned away on the spot instead."""
+        return self.record.refused
 
 
 def frame_timestamp_ns(frame_index: int, dt_s: float) -> int:
@@ -217,7 +220,6 @@ def run(
             frame=frame,
             result=result,
             remembered_m=remembered,
-            refused=side is not None,
         )
         nxt = move(pose, t_exec, r_exec)
         contact = first_contact(pose, nxt, clearance, radius_m=sim.robot_radius_m)
