@@ -476,9 +476,10 @@ def run_setting(params: PipelineParams, scene: Scene, *, intrinsics: bool = Fals
             continue
         steps.append(dt)
         assert result.layers is not None
-        score = score_frame(
-            result.layers.dominant_plane, scene.masks[k], frame_index=k, timestamp_ns=k
-        )
+        truth = scene.masks[k]
+        if pipeline.rectifier is not None:  # the plane is in the rectified frame
+            truth = pipeline.rectifier.apply_mask(truth)
+        score = score_frame(result.layers.dominant_plane, truth, frame_index=k, timestamp_ns=k)
         ious.append(score.iou)
         iou_frames.append(k)
         no_plane += result.status is Status.NO_PLANE

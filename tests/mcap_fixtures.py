@@ -106,6 +106,7 @@ class CalibrationSpec:
     p: tuple[float, ...] | None = None
     binning: tuple[int, int] = (0, 0)
     roi: tuple[int, int, int, int] = (0, 0, 0, 0)
+    d: tuple[float, ...] = (0.0,) * 5
 
     @property
     def k(self) -> list[float]:
@@ -128,7 +129,7 @@ class CalibrationSpec:
             "height": self.height,
             "width": self.width,
             "distortion_model": "plumb_bob",
-            "d": [0.0] * 5,
+            "d": list(self.d),
             "k": self.k,
             "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             "p": self.projection,
@@ -144,7 +145,7 @@ class CalibrationSpec:
             "width": self.width,
             "height": self.height,
             "distortion_model": "plumb_bob",
-            "D": [0.0] * 5,
+            "D": list(self.d),
             "K": self.k,
             "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             "P": self.projection,

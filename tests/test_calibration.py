@@ -86,7 +86,9 @@ def test_camera_option_is_bound_to_the_image_size() -> None:
     ("text", "message"),
     [
         ("500,500,320", "--camera must be fx,fy,cx,cy in pixels"),
-        ("500,500,320,240,1", "--camera must be fx,fy,cx,cy in pixels"),
+        ("500,500,320,240,1,2,3", "--camera must be fx,fy,cx,cy in pixels"),
+        ("500,500,320,240,-0.1,x", "--camera must be fx,fy,cx,cy in pixels"),
+        ("500,500,320,240,nan", "distortion coefficients must be finite numbers"),
         ("500,abc,320,240", "--camera must be fx,fy,cx,cy in pixels"),
         ("", "--camera must be fx,fy,cx,cy in pixels"),
         ("-500,500,320,240", "focal length fx_px must be positive, got -500"),

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from vpcli.run_folder import (
 )
 
 if TYPE_CHECKING:
+    from vpcli.core.pipeline import Pipeline
     from vpcli.run import RunSummary, Sink, StopRequest
     from vpcli.sources import Frame, FrameSelection, FrameSource, SourceOptions
     from vpcli.sources.base import FramePicker, SourceStats
@@ -163,6 +165,7 @@ def analyze_into(
                     "vpcli_version": __version__,
                     "input": source.name,
                     "params_toml": params_toml,
+                    **rectification_metadata(pipeline),
                 },
             ),
         ]
@@ -198,7 +201,9 @@ def analyze_into(
                 on_frame=frame_done,
                 stop=stop_request,
             )
-        summary.intrinsics = choice.record
+        summary.intrinsics = dict(choice.record)
+        if "distortion" in choice.record:
+            summary.intrinsics["rectified"] = pipeline.rectifier is not None
         summary.warnings.extend(choice.warnings)
         if error is None and summary.frames_read == 0:
             error = InputError(no_frames_reason(picker, selection, source.stats))
@@ -259,6 +264,13 @@ def _raise(exc: BaseException) -> Iterator[Frame]:
     """Raise an error when iterated."""
     raise exc
     yield  # pragma: no cover - makes this a generator
+
+
+def rectification_metadata(pipeline: Pipeline) -> dict[str, str]:
+    """Return the MCAP metadata entry that lets ``evaluate`` rectify truth masks, if any."""
+    if pipeline.rectifier is None:
+        return {}
+    return {"rectification_json": json.dumps(pipeline.rectifier.record(), sort_keys=True)}
 
 
 def resolve_intrinsics(

@@ -650,6 +650,14 @@ class FrameParams(_Section):
         rule=_roi_rule,
         allowed="x, y ≥ 0; width, height ≥ 8",
     )
+    rectify: bool = param(
+        True,
+        "Remove the lens distortion of the intrinsics from every processed frame.",
+        doc="Only with intrinsics that have distortion coefficients (`--camera` with more "
+        "than four numbers, a calibration file or an MCAP log's `D`): each frame is resampled "
+        "into the pinhole image of the same camera matrix before the flow, and the layers "
+        "are in that rectified image. Off: the coefficients are recorded and ignored.",
+    )
 
 
 SECTIONS: tuple[tuple[str, type], ...] = (

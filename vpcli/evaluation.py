@@ -9,6 +9,7 @@ file name (a frame index or a timestamp in nanoseconds). See docs/evaluate.md.
 from __future__ import annotations
 
 import csv
+import json
 import re
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
@@ -20,7 +21,8 @@ import cv2
 import numpy as np
 
 from vpcli.core.metrics import FloorScore, score_frame, summarise_scores
-from vpcli.errors import InputError
+from vpcli.core.rectify import Rectifier
+from vpcli.errors import InputError, UsageError
 from vpcli.headers import check_image
 from vpcli.readers import read_control_rows, read_metadata, read_plane_images
 from vpcli.run_folder import MASK_INDEX_NAME
@@ -164,6 +166,17 @@ def _roi(metadata: Mapping[str, str]) -> tuple[int, int, int, int] | None:
     return None
 
 
+def _rectifier(metadata: Mapping[str, str], mcap: Path) -> Rectifier | None:
+    """Return the rectifier of an analysis that removed the lens distortion, if any."""
+    text = metadata.get("rectification_json")
+    if not text:
+        return None
+    try:
+        return Rectifier.from_record(json.loads(text))
+    except (json.JSONDecodeError, UsageError) as exc:
+        raise InputError(f"{mcap}: its rectification record is not valid: {exc}") from exc
+
+
 def evaluate_analysis(mcap: Path, truth: Path) -> tuple[list[FloorScore], dict[str, Any]]:
     """Score every plane of an analysis MCAP that has a truth mask; return scores and report."""
 
@@ -174,7 +187,9 @@ def evaluate_analysis(mcap: Path, truth: Path) -> tuple[list[FloorScore], dict[s
     stamps = sorted(by_time)
     frames = {int(r["frame"]) for r in rows}
     index = read_truth_index(truth, frames=frames, stamps=set(stamps))
-    roi = _roi(read_metadata(mcap))
+    metadata = read_metadata(mcap)
+    roi = _roi(metadata)
+    rectifier = _rectifier(metadata, mcap)
     tolerance = _time_tolerance(stamps)
     truth_stamps = np.array(sorted(index.by_timestamp), dtype=np.int64)
     scores: list[FloorScore] = []
@@ -207,6 +222,8 @@ def evaluate_analysis(mcap: Path, truth: Path) -> tuple[list[FloorScore], dict[s
             x, y, w, h = roi
             if mask.shape[0] >= y + h and mask.shape[1] >= x + w:
                 mask = mask[y : y + h, x : x + w]
+        if rectifier is not None:  # the planes are in the rectified frame
+            mask = rectifier.apply_mask(mask)
         used.add(path)
         if _aspect_differs(mask.shape, plane.shape):
             stretched += 1

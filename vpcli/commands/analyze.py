@@ -244,8 +244,10 @@ def analyze(
         str | None,
         typer.Option(
             "--camera",
-            help="Camera intrinsics fx,fy,cx,cy in pixels of the input frames "
-            "(default: the log's calibration, else none).",
+            help="Camera intrinsics fx,fy,cx,cy in pixels of the input frames, optionally "
+            "followed by the lens distortion k1[,k2[,p1,p2[,k3[,k4,k5,k6]]]] (OpenCV's "
+            "order), which is then removed from every frame (default: the log's "
+            "calibration, else none).",
             rich_help_panel=INP,
         ),
     ] = None,

@@ -80,9 +80,55 @@ _DEFAULT_GRID = 9
 """Pixels per side of the grid standing in for the plane when no points are given."""
 
 
+STANDARD_MODELS = ("", "plumb_bob", "rational_polynomial")
+"""Distortion models OpenCV's standard lens model covers ("": unnamed, taken as plumb_bob)."""
+
+FISHEYE_MODELS = ("equidistant", "fisheye")
+"""Distortion models of OpenCV's fisheye lens model (four coefficients)."""
+
+STANDARD_LENGTHS = (4, 5, 8)
+"""Numbers of coefficients the standard model takes: k1 k2 p1 p2 [k3 [k4 k5 k6]]."""
+
+
+def check_distortion(coefficients: tuple[float, ...], model: str, where: str) -> None:
+    """Raise UsageError unless the coefficients are finite and fit the named model.
+
+    All zeros (or none) fit every model: a camera without distortion.
+    """
+    for v in coefficients:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise UsageError(f"{where}: distortion coefficients must be finite numbers, not {v!r}")
+    if not any(v != 0.0 for v in coefficients):
+        return
+    n = len(coefficients)
+    if model in FISHEYE_MODELS:
+        if n != 4:
+            raise UsageError(
+                f"{where}: the {model} distortion model takes 4 coefficients (k1 k2 k3 k4), got {n}"
+            )
+    elif model in STANDARD_MODELS:
+        if n not in STANDARD_LENGTHS:
+            raise UsageError(
+                f"{where}: {model or 'plumb_bob'} distortion takes 4, 5 or 8 coefficients "
+                f"(k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {n}"
+            )
+    else:
+        known = ", ".join(m for m in (*STANDARD_MODELS, *FISHEYE_MODELS) if m)
+        raise UsageError(
+            f"{where}: distortion model {model!r} is not supported (known: {known}); "
+            "give the intrinsics of the rectified images with --camera fx,fy,cx,cy instead"
+        )
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics in pixels of an image of ``width_px`` x ``height_px``."""
+    """Pinhole intrinsics in pixels of an image of ``width_px`` x ``height_px``.
+
+    ``distortion`` holds the lens distortion coefficients in OpenCV's order (ROS ``D``):
+    k1, k2, p1, p2[, k3[, k4, k5, k6]] for ``plumb_bob`` and ``rational_polynomial``,
+    k1, k2, k3, k4 for ``equidistant`` (fisheye). They act on normalised coordinates, so
+    cropping and resizing keep them. Empty or all zero: a pinhole camera.
+    """
 
     fx_px: float
     fy_px: float
@@ -90,6 +136,8 @@ class CameraIntrinsics:
     cy_px: float
     width_px: int
     height_px: int
+    distortion: tuple[float, ...] = ()
+    distortion_model: str = ""
 
     def __post_init__(self) -> None:
         """Reject values no camera has: non-finite, non-positive focal lengths or size."""
@@ -109,6 +157,21 @@ class CameraIntrinsics:
                 raise UsageError(
                     f"camera intrinsics: {name} must be a positive integer, not {value}"
                 )
+        check_distortion(self.distortion, self.distortion_model, "camera intrinsics")
+
+    @property
+    def has_distortion(self) -> bool:
+        """Return True when some distortion coefficient is not zero."""
+        return any(v != 0.0 for v in self.distortion)
+
+    @property
+    def fisheye(self) -> bool:
+        """Return True for the equidistant (fisheye) distortion model."""
+        return self.distortion_model in FISHEYE_MODELS
+
+    def undistorted(self) -> CameraIntrinsics:
+        """Return the intrinsics of the rectified image: the same K, no distortion."""
+        return replace(self, distortion=(), distortion_model="")
 
     @property
     def size(self) -> tuple[int, int]:
@@ -129,7 +192,8 @@ class CameraIntrinsics:
         """
         if not (sx > 0 and sy > 0 and math.isfinite(sx) and math.isfinite(sy)):
             raise UsageError(f"camera intrinsics: scale factors must be positive, not {sx}, {sy}")
-        return CameraIntrinsics(
+        return replace(
+            self,
             fx_px=self.fx_px * sx,
             fy_px=self.fy_px * sy,
             cx_px=(self.cx_px + 0.5) * sx - 0.5,
@@ -151,14 +215,7 @@ class CameraIntrinsics:
                 f"region of interest x={x} y={y} w={w} h={h} does not fit the camera's "
                 f"{self.width_px}x{self.height_px} image"
             )
-        return CameraIntrinsics(
-            fx_px=self.fx_px,
-            fy_px=self.fy_px,
-            cx_px=self.cx_px - x,
-            cy_px=self.cy_px - y,
-            width_px=w,
-            height_px=h,
-        )
+        return replace(self, cx_px=self.cx_px - x, cy_px=self.cy_px - y, width_px=w, height_px=h)
 
     def for_processing(
         self, roi_px: tuple[int, int, int, int] | None, scale: float

@@ -48,6 +48,7 @@ from vpcli.core.records import (
     Reason,
     Status,
 )
+from vpcli.core.rectify import Rectifier
 from vpcli.core.refine import fill_unseen, to_forward
 from vpcli.core.rival import cede_to_rival, fit_rival
 from vpcli.errors import UsageError
@@ -159,11 +160,18 @@ class Pipeline:
         self.params = params.validate()
         self.layers = layers
         self.intrinsics: CameraIntrinsics | None = None
-        """The camera intrinsics of the frames ``prepare`` makes (ROI cropped, scaled)."""
+        """The camera intrinsics of the frames ``prepare`` makes (ROI cropped, scaled,
+        rectified: without distortion)."""
+        self.rectifier: Rectifier | None = None
+        """Removes the lens distortion from the processed frames (None: a pinhole camera)."""
         if intrinsics is not None:
             roi = self.params.frames.roi_px
             width = roi[2] if roi is not None else intrinsics.width_px
-            self.intrinsics = intrinsics.for_processing(roi, self.scale_for(width))
+            processed = intrinsics.for_processing(roi, self.scale_for(width))
+            if processed.has_distortion and self.params.frames.rectify:
+                self.rectifier = Rectifier(processed)
+                processed = processed.undistorted()
+            self.intrinsics = processed
         self._flow: FlowEstimator = make_flow(params.flow)
         self._prev: ImageU8 | None = None
         self._input_shape: tuple[int, int] | None = None
@@ -197,7 +205,7 @@ class Pipeline:
         return min(1.0, fp.min_width_px / width_px)
 
     def prepare(self, gray: ImageU8) -> ImageU8:
-        """Crop the region of interest and scale a gray input frame for processing."""
+        """Crop the region of interest, scale and rectify a gray input frame for processing."""
         fp = self.params.frames
         if fp.roi_px is not None:
             x, y, w, h = fp.roi_px
@@ -209,6 +217,8 @@ class Pipeline:
             size = (max(8, round(iw * scale)), max(8, round(ih * scale)))
             interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
             gray = np.asarray(cv2.resize(gray, size, interpolation=interp), np.uint8)
+        if self.rectifier is not None:
+            gray = self.rectifier.apply(gray)
         return np.ascontiguousarray(gray)
 
     def step(

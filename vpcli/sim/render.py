@@ -80,10 +80,18 @@ def distort_normalised(x: F64Array, y: F64Array, k1: float) -> tuple[F64Array, F
 
 
 def camera_intrinsics(camera: CameraParams) -> CameraIntrinsics:
-    """Return the pinhole intrinsics of a rendered camera (principal point at the centre)."""
+    """Return the intrinsics of a rendered camera (principal point at the centre, its k1)."""
     cx, cy = (camera.width_px - 1) / 2.0, (camera.height_px - 1) / 2.0
+    k1 = camera.distortion_k1
     return CameraIntrinsics(
-        camera.focal_px, camera.focal_px, cx, cy, camera.width_px, camera.height_px
+        camera.focal_px,
+        camera.focal_px,
+        cx,
+        cy,
+        camera.width_px,
+        camera.height_px,
+        distortion=(k1, 0.0, 0.0, 0.0) if k1 != 0.0 else (),
+        distortion_model="plumb_bob" if k1 != 0.0 else "",
     )
 
 

@@ -15,11 +15,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vpcli.core.camera import CameraIntrinsics
+from vpcli.core.camera import CameraIntrinsics, check_distortion
 from vpcli.errors import UsageError
 
-SIMPLE_KEYS = ("fx_px", "fy_px", "cx_px", "cy_px", "width_px", "height_px")
-"""Keys of the simple TOML/JSON calibration format; the last two are optional."""
+SIMPLE_KEYS = (
+    "fx_px",
+    "fy_px",
+    "cx_px",
+    "cy_px",
+    "width_px",
+    "height_px",
+    "distortion",
+    "distortion_model",
+)
+"""Keys of the simple TOML/JSON calibration format; all but the first four are optional."""
 
 YAML_SUFFIXES = (".yaml", ".yml")
 TOML_SUFFIXES = (".toml",)
@@ -43,10 +52,13 @@ class Calibration:
     source: str
     origin: str
     distortion_model: str = ""
+    distortion: tuple[float, ...] = ()
+    """Lens distortion coefficients in OpenCV's order (ROS ``D``); empty: none given."""
 
     def __post_init__(self) -> None:
-        """Reject non-finite values and non-positive focal lengths and sizes."""
+        """Reject non-finite values, non-positive focal lengths and sizes, bad distortion."""
         where = self.origin
+        check_distortion(self.distortion, self.distortion_model, where)
         for name in ("fx_px", "fy_px", "cx_px", "cy_px"):
             value = getattr(self, name)
             if not math.isfinite(value):
@@ -89,6 +101,8 @@ class Calibration:
             cy_px=float(self.cy_px),
             width_px=width_px,
             height_px=height_px,
+            distortion=tuple(float(v) for v in self.distortion),
+            distortion_model=self.distortion_model,
         )
 
     def record(self, intrinsics: CameraIntrinsics) -> dict[str, Any]:
@@ -105,20 +119,52 @@ class Calibration:
         }
         if self.distortion_model:
             out["distortion_model"] = self.distortion_model
+        if self.distortion:
+            out["distortion"] = [float(v) for v in self.distortion]
         return out
 
 
+CAMERA_OPTION_LENGTHS = (4, 5, 6, 8, 9, 12)
+"""Numbers ``--camera`` takes: fx fy cx cy, then k1 [k2 [p1 p2 [k3 [k4 k5 k6]]]]."""
+
+
 def parse_camera_option(text: str) -> Calibration:
-    """Parse ``--camera fx,fy,cx,cy`` (pixels of the input frames)."""
+    """Parse ``--camera fx,fy,cx,cy[,k1[,k2[,p1,p2[,k3[,k4,k5,k6]]]]]`` (input pixels)."""
     parts = text.replace(" ", "").split(",")
-    usage = f"--camera must be fx,fy,cx,cy in pixels (four numbers), got {text!r}"
-    if len(parts) != 4:
+    usage = (
+        "--camera must be fx,fy,cx,cy in pixels, optionally followed by the distortion "
+        f"coefficients k1[,k2[,p1,p2[,k3[,k4,k5,k6]]]] (4, 5, 6, 8, 9 or 12 numbers), got {text!r}"
+    )
+    if len(parts) not in CAMERA_OPTION_LENGTHS:
         raise UsageError(usage)
     try:
-        fx, fy, cx, cy = (float(p) for p in parts)
+        values = [float(p) for p in parts]
     except ValueError as exc:
         raise UsageError(usage) from exc
-    return Calibration(fx, fy, cx, cy, None, None, source="option", origin="--camera")
+    fx, fy, cx, cy = values[:4]
+    d = values[4:]
+    distortion = tuple(d + [0.0] * (4 - len(d))) if 0 < len(d) < 4 else tuple(d)
+    return Calibration(
+        fx,
+        fy,
+        cx,
+        cy,
+        None,
+        None,
+        source="option",
+        origin="--camera",
+        distortion_model="plumb_bob" if distortion else "",
+        distortion=distortion,
+    )
+
+
+def _distortion_list(value: Any, name: str, where: str) -> tuple[float, ...]:
+    """Return a list of distortion coefficients; UsageError for anything else."""
+    if value is None:
+        return ()
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise UsageError(f"{where}: {name} must be a list of numbers, got {value!r}")
+    return tuple(_number(v, name, where) for v in value)
 
 
 def load_calibration_file(path: Path) -> Calibration:
@@ -198,7 +244,22 @@ def _from_simple(data: Any, where: str) -> Calibration:
     width = _size(data["width_px"], "width_px", where) if "width_px" in data else None
     height = _size(data["height_px"], "height_px", where) if "height_px" in data else None
     fx, fy, cx, cy = (_number(data[k], k, where) for k in SIMPLE_KEYS[:4])
-    return Calibration(fx, fy, cx, cy, width, height, source="file", origin=where)
+    distortion = _distortion_list(data.get("distortion"), "distortion", where)
+    model = data.get("distortion_model", "plumb_bob" if distortion else "")
+    if not isinstance(model, str):
+        raise UsageError(f"{where}: distortion_model must be a string, got {model!r}")
+    return Calibration(
+        fx,
+        fy,
+        cx,
+        cy,
+        width,
+        height,
+        source="file",
+        origin=where,
+        distortion_model=model,
+        distortion=distortion,
+    )
 
 
 def _matrix_data(data: Mapping[str, Any], key: str, length: int, where: str) -> list[float]:
@@ -221,6 +282,9 @@ def _from_ros_yaml(data: Any, where: str) -> Calibration:
     width = _size(data["image_width"], "image_width", where)
     height = _size(data["image_height"], "image_height", where)
     model = data.get("distortion_model", "")
+    entry = data.get("distortion_coefficients")
+    values = entry.get("data") if isinstance(entry, Mapping) else entry
+    distortion = _distortion_list(values, "distortion_coefficients data", where)
     return Calibration(
         k[0],
         k[4],
@@ -231,6 +295,7 @@ def _from_ros_yaml(data: Any, where: str) -> Calibration:
         source="file",
         origin=where,
         distortion_model=str(model or ""),
+        distortion=distortion,
     )
 
 
@@ -252,6 +317,7 @@ def foxglove_calibration(data: Mapping[str, Any], *, source: str, origin: str) -
         source=source,
         origin=origin,
         distortion_model=str(data.get("distortion_model", "") or ""),
+        distortion=_distortion_list(data.get("D"), "D", origin),
     )
 
 

@@ -238,6 +238,7 @@ def _calibration(
             "width": int(msg.width),
             "height": int(msg.height),
             "distortion_model": str(msg.distortion_model),
+            "D": [float(v) for v in msg.D],
         }
     k = data.get("K")
     if isinstance(k, list) and len(k) == 9 and float(k[0]) == 0.0 and float(k[4]) == 0.0:
@@ -254,10 +255,13 @@ def _from_camera_info(msg: Any, image_topic: str, source: str, origin: str) -> C
     if k[0] == 0.0 and k[4] == 0.0:  # an uncalibrated camera publishes a zero K
         return None
     fx, fy, cx, cy = k[0], k[4], k[2], k[5]
-    if "image_rect" in image_topic and len(p) == 12 and p[0] > 0 and p[5] > 0:
-        fx, fy, cx, cy = p[0], p[5], p[2], p[6]
-    width, height = int(msg.width), int(msg.height)
     model = str(getattr(msg, "distortion_model", "") or "")
+    d = tuple(float(v) for v in (getattr(msg, "d", None) or getattr(msg, "D", None) or []))
+    if "image_rect" in image_topic:
+        d = ()  # rectified images: no distortion left; P holds their intrinsics
+        if len(p) == 12 and p[0] > 0 and p[5] > 0:
+            fx, fy, cx, cy = p[0], p[5], p[2], p[6]
+    width, height = int(msg.width), int(msg.height)
     if width <= 0 or height <= 0:
         raise UsageError(f"{origin}: image size {width}x{height} is not valid")
     cal = CameraIntrinsics(fx, fy, cx, cy, width, height)
@@ -280,4 +284,5 @@ def _from_camera_info(msg: Any, image_topic: str, source: str, origin: str) -> C
         source=source,
         origin=origin,
         distortion_model=model,
+        distortion=d,
     )
