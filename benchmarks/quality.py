@@ -789,6 +789,17 @@ def markdown(
         "bursts of other jobs on the shared machine weigh less; not decoding or writing. "
         "The machine was heavily shared during the run: read frames/s as rough ratios.",
         "",
+        f"Intrinsics ('{WITH_INTRINSICS_SETTING}'): the rendering camera's, as `--camera` "
+        "gives them, with its distortion k1 as the fifth number; the pipeline then rectifies "
+        "the frames of the distorted low-wide-glossy camera, and that scene's truth is "
+        "rectified the same way before scoring ([inputs.md](inputs.md), lens distortion). "
+        "Until 2026-12-23 the coefficients were ignored: 0.914 on that scene with the pinhole "
+        "K on the bent frames. Rectified, its first ten pairs find no ground: no candidate "
+        "explains 30 % of the region's trusted samples (`ground.min_region_support`); their "
+        "median residual to every candidate is 1-2 px until a first ground gives a prediction "
+        "to prewarp with. Rendered through a pinhole lens the same scene scores 0.79, with or "
+        "without K.",
+        "",
         "### Quality versus speed",
         "",
         "Mean IoU is over all the scenes of the run, old and new; the next two columns split "

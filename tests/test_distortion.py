@@ -232,9 +232,10 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     assert result.exit_code == 0, result.output
     an, pin = tmp_path / "an", tmp_path / "pinhole"
     camera = f"150,150,159.5,119.5,{K1}"
-    args = ["analyze", str(sim / "camera.mp4"), "--camera", camera, "--layers", "--no-rrd", "-q"]
+    args = ["analyze", str(sim / "camera.mp4"), "--camera", camera, "--layers", "--no-rrd"]
     result = runner.invoke(app, [*args, "-o", str(an)])
     assert result.exit_code == 0, result.output
+    assert "plumb_bob distortion -0.08,0,0,0, rectified" in result.output
     summary = json.loads((an / "summary.json").read_text())
     assert summary["intrinsics"]["distortion"] == [K1, 0.0, 0.0, 0.0]
     assert summary["intrinsics"]["rectified"] is True

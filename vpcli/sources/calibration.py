@@ -346,10 +346,16 @@ def describe_intrinsics(record: Mapping[str, Any]) -> str:
     if record.get("source", "none") == "none":
         return f"none ({record.get('reason', 'not given')})"
     r = record
-    return (
+    text = (
         f"fx {r['fx_px']:.6g} fy {r['fy_px']:.6g} cx {r['cx_px']:.6g} cy {r['cy_px']:.6g} px "
         f"for {r['width_px']}x{r['height_px']} images, from {r['origin']}"
     )
+    coefficients = r.get("distortion")
+    if coefficients and any(v != 0.0 for v in coefficients):
+        shown = ",".join(f"{v:.6g}" for v in coefficients)
+        done = "rectified" if r.get("rectified") else "not rectified (frames.rectify = false)"
+        text += f"; {r.get('distortion_model') or 'plumb_bob'} distortion {shown}, {done}"
+    return text
 
 
 def no_intrinsics(reason: str, warnings: Sequence[str] = ()) -> IntrinsicsChoice:
