@@ -153,7 +153,7 @@ def test_rectified_frame_is_the_pinhole_frame() -> None:
     (bent,), (bent_mask,) = render(wide_camera(), pose)
     (pin,), (pin_mask,) = render(wide_camera(0.0), pose)
     rect = Rectifier(camera_intrinsics(wide_camera()))
-    assert rect.outside_share == 0.0  # barrel: the rectified view lies inside the frame
+    assert rect.invalid_share == 0.0  # barrel: the rectified view lies inside the frame
     out = rect.apply(bent)
     raw_error = np.abs(bent.astype(float) - pin).mean()
     rect_error = np.abs(out.astype(float) - pin).mean()
@@ -194,14 +194,22 @@ def test_fisheye_model_rectifies() -> None:
     assert abs(int(out[120, 160]) - int(image[120, 160])) <= 1  # the centre stays
 
 
-@pytest.mark.parametrize(
-    ("distortion", "message"),
-    [((-1.5, 0.0, 0.0, 0.0), "fold the image back"), ((3.0, 0.0, 0.0, 0.0), "outside the frame")],
-)
-def test_coefficients_no_lens_has_are_an_error(distortion: tuple[float, ...], message: str) -> None:
+@pytest.mark.parametrize("distortion", [(-1.5, 0.0, 0.0, 0.0), (3.0, 0.0, 0.0, 0.0)])
+def test_coefficients_no_lens_has_are_an_error(distortion: tuple[float, ...]) -> None:
     k = CameraIntrinsics(150, 150, 159.5, 119.5, 320, 240, distortion, "plumb_bob")
-    with pytest.raises(UsageError, match=message):
+    with pytest.raises(UsageError, match=r"leave \d+% of the rectified image without a source"):
         Rectifier(k)
+
+
+def test_corners_where_the_lens_model_folds_back_have_no_texture() -> None:
+    """A calibration's polynomial may fold back in the corners: those pixels are flat."""
+    k = CameraIntrinsics(300, 300, 319.5, 239.5, 640, 480, (-0.3, 0.0, 0.0, 0.0), "plumb_bob")
+    rect = Rectifier(k)
+    assert 0.05 < rect.invalid_share < 0.2
+    rng = np.random.default_rng(0)
+    out = rect.apply(rng.integers(0, 256, (480, 640), dtype=np.uint8))
+    corner, centre = out[:40, :40], out[220:260, 300:340]
+    assert corner.std() == 0.0 and centre.std() > 30.0
 
 
 def test_pipeline_rectifies_and_keeps_the_pinhole_intrinsics() -> None:

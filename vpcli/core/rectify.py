@@ -21,13 +21,12 @@ from vpcli.core.camera import CameraIntrinsics
 from vpcli.core.records import ImageU8
 from vpcli.errors import UsageError
 
-MAX_OUTSIDE_SHARE = 0.25
-"""Largest share of the rectified image that may come from outside the frame.
+MAX_INVALID_SHARE = 0.5
+"""Largest share of the rectified image that may have no source in the frame.
 
-More means the coefficients do not belong to this camera (or this image size)."""
-
-MAX_FOLDED_SHARE = 0.01
-"""Largest share of rectified pixels whose source runs backwards: a folded lens model."""
+A calibration's polynomial often folds back in the corners that its chessboard views did
+not reach; those pixels are left without a source. More than half means the coefficients
+do not belong to this camera (or this image size)."""
 
 
 class Rectifier:
@@ -44,9 +43,19 @@ class Rectifier:
             )
         else:
             map_x, map_y = cv2.initUndistortRectifyMap(k, d, None, k, size, cv2.CV_32FC1)
-        _check_maps(map_x, map_y, where)
-        self.outside_share = _outside_share(map_x, map_y)
-        """Share of the rectified image that has no source in the frame (edge-replicated)."""
+        invalid = _without_source(map_x, map_y)
+        self.invalid_share = float(invalid.mean())
+        """Share of the rectified image without a source: outside the frame, or where the
+        lens model folds back. These pixels repeat the frame's corner pixel: no texture,
+        so the flow's confidence check does not trust them."""
+        if self.invalid_share > MAX_INVALID_SHARE:
+            raise UsageError(
+                f"{where}: the distortion coefficients leave {self.invalid_share:.0%} of the "
+                "rectified image without a source in the frame (outside it or folded back); "
+                "are they for this camera and image size?"
+            )
+        map_x[invalid] = -1.0e4
+        map_y[invalid] = -1.0e4
         self._maps = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
 
     def apply(self, gray: ImageU8) -> ImageU8:
@@ -106,26 +115,23 @@ class Rectifier:
         return cls(intrinsics)
 
 
-def _outside_share(map_x: np.ndarray, map_y: np.ndarray) -> float:
-    """Return the share of map entries that fall outside the source image."""
+def _without_source(map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    """Return where a rectification map has no source: outside the frame or folded back.
+
+    Folded: the map's Jacobian is not positive there, and so is everything farther from the
+    map's centre (its least-moving point) than the nearest such pixel.
+    """
     h, w = map_x.shape
     finite = np.isfinite(map_x) & np.isfinite(map_y)
-    inside = finite & (map_x >= -0.5) & (map_x <= w - 0.5) & (map_y >= -0.5) & (map_y <= h - 0.5)
-    return float(1.0 - inside.mean())
-
-
-def _check_maps(map_x: np.ndarray, map_y: np.ndarray, where: str) -> None:
-    """Raise UsageError when the maps cannot be a lens of this camera."""
-    outside = _outside_share(map_x, map_y)
-    if outside > MAX_OUTSIDE_SHARE:
-        raise UsageError(
-            f"{where}: the distortion coefficients put {outside:.0%} of the rectified image "
-            "outside the frame; are they for this camera and image size?"
-        )
-    with np.errstate(invalid="ignore"):
-        folded = (np.diff(map_x, axis=1) <= 0).mean() + (np.diff(map_y, axis=0) <= 0).mean()
-    if folded > MAX_FOLDED_SHARE:
-        raise UsageError(
-            f"{where}: the distortion coefficients fold the image back on itself "
-            f"({folded:.1%} of the rectified pixels); are they for this camera?"
-        )
+    mx = np.where(finite, map_x, 0.0)
+    my = np.where(finite, map_y, 0.0)
+    inside = finite & (mx >= -0.5) & (mx <= w - 0.5) & (my >= -0.5) & (my <= h - 0.5)
+    dxdu, dxdv = np.gradient(mx, axis=1), np.gradient(mx, axis=0)
+    dydu, dydv = np.gradient(my, axis=1), np.gradient(my, axis=0)
+    folded = (dxdu * dydv - dxdv * dydu) <= 0.0
+    if folded.any():
+        shift = np.hypot(mx - np.arange(w)[None, :], my - np.arange(h)[:, None])
+        cy, cx = np.unravel_index(int(np.argmin(np.where(finite, shift, np.inf))), (h, w))
+        radius = np.hypot(np.arange(w)[None, :] - cx, np.arange(h)[:, None] - cy)
+        folded = radius >= radius[folded].min()
+    return np.asarray(~inside | folded | ~finite)
