@@ -12,10 +12,18 @@ from vpcli.sim.memory import SideMemory
 from vpcli.sim.render import Renderer, camera_intrinsics
 
 
-def memory_for(camera: CameraParams, *, margin_m: float = 0.08, steps: int = 150) -> SideMemory:
+def memory_for(
+    camera: CameraParams, *, margin_m: float = 0.08, steps: int = 150, distance_m: float = 1.5
+) -> SideMemory:
     """Return a side memory for a rendered camera at full resolution (robot radius 0.2 m)."""
     return SideMemory(
-        camera, camera_intrinsics(camera), radius_m=0.2, margin_m=margin_m, steps=steps, range_m=1.0
+        camera,
+        camera_intrinsics(camera),
+        radius_m=0.2,
+        margin_m=margin_m,
+        steps=steps,
+        range_m=1.0,
+        distance_m=distance_m,
     )
 
 
@@ -97,8 +105,7 @@ def test_what_the_camera_sees() -> None:
 
 def test_the_points_move_with_the_robot() -> None:
     memory = memory_for(CameraParams())
-    memory.points = np.array([[0.5, 0.0], [0.0, 0.5]])
-    memory.ages = np.zeros(2, np.int64)
+    memory.remember(np.array([[0.5, 0.0], [0.0, 0.5]]))
     memory.move(0.1, 0.0)
     np.testing.assert_allclose(memory.points, [[0.4, 0.0], [-0.1, 0.5]], atol=1e-12)
     memory.move(0.0, math.pi / 2)  # a quarter turn to the left: ahead is now on the right
@@ -108,7 +115,7 @@ def test_the_points_move_with_the_robot() -> None:
 
 def test_points_are_forgotten_after_their_steps() -> None:
     memory = memory_for(CameraParams(), steps=3)
-    memory.points, memory.ages = np.array([[0.0, 0.5]]), np.zeros(1, np.int64)
+    memory.remember(np.array([[0.0, 0.5]]))
     for _ in range(3):
         memory.move(0.0, 0.0)
     assert len(memory.points) == 1
@@ -116,18 +123,30 @@ def test_points_are_forgotten_after_their_steps() -> None:
     assert len(memory.points) == 0
 
 
+def test_points_are_forgotten_after_the_distance_driven_not_a_turn_on_the_spot() -> None:
+    memory = memory_for(CameraParams(), steps=1000, distance_m=0.3)
+    memory.remember(np.array([[0.0, 0.4]]))  # beside the robot, on its left
+    for _ in range(200):
+        memory.move(0.0, 0.01)  # two radians on the spot: still remembered
+    assert len(memory.points) == 1 and memory.ages.tolist() == [200]
+    for _ in range(6):
+        memory.move(0.05, 0.0)
+    assert len(memory.points) == 1  # 0.30 m driven
+    memory.move(0.05, 0.0)
+    assert len(memory.points) == 0
+
+
 def test_a_view_of_free_floor_forgets_what_it_shows_and_keeps_the_rest() -> None:
     camera = CameraParams()
     memory = memory_for(camera)
-    memory.points = np.array([[0.6, 0.0], [0.0, 0.3]])
-    memory.ages = np.array([5, 5])
+    memory.remember(np.array([[0.6, 0.0], [0.0, 0.3]]), ages=np.array([5, 5]))
     memory.observe(np.full((camera.height_px, camera.width_px), 255, np.uint8))
     np.testing.assert_allclose(memory.points, [[0.0, 0.3]])
 
 
 def test_a_step_towards_a_remembered_foot_is_refused_and_one_away_is_not() -> None:
     memory = memory_for(CameraParams())  # reach 0.28 m
-    memory.points, memory.ages = np.array([[0.1, -0.27]]), np.zeros(1, np.int64)
+    memory.remember(np.array([[0.1, -0.27]]))
     assert memory.blocking_side(0.05, 0.0) == -1  # comes to 0.275 m: on the right
     assert memory.blocking_side(0.0, 0.025) is None  # a turn on the spot
     memory.points = np.array([[0.1, 0.27]])
@@ -203,6 +222,6 @@ def test_the_rows_beyond_the_horizon_cut_show_no_feet_and_no_free_floor() -> Non
     assert len(memory.feet(plane, cut_rows=70)) == 0
     far = memory.to_floor(np.array([[80.0, 60.0]]))  # a point seen in the cut rows
     assert memory.in_view(far).all() and not memory.in_view(far, from_row=70).any()
-    memory.points, memory.ages = far, np.zeros(1, np.int64)
+    memory.remember(far)
     memory.observe(np.full((120, 160), 255, np.uint8), cut_rows=70)
     assert len(memory.points) == 1  # not seen: kept

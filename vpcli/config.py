@@ -1036,11 +1036,22 @@ class SimParams:
         high=10.0,
     )
     memory_steps: int = param(
-        150,
-        "With `memory`, steps a foot out of view is remembered.",
-        doc="A foot in view is replaced by what the view shows at every frame with a plane.",
+        1000,
+        "With `memory`, steps a foot out of view is remembered at most.",
+        doc="A foot in view is replaced by what the view shows at every frame with a plane. "
+        "150 until 2026-12-23, when `memory_distance_m` took over: a long turn on the spot "
+        "beside a pillar wore its feet out by steps.",
         low=1,
         high=1_000_000,
+    )
+    memory_distance_m: float = param(
+        1.5,
+        "With `memory`, distance driven after which a foot out of view is forgotten.",
+        doc="The points move by the robot's own commands, so their error grows with the "
+        "distance driven; a turn on the spot does not wear them out.",
+        unit="m",
+        low=0.01,
+        high=1000.0,
     )
     memory_range_m: float = param(
         1.0,

@@ -118,6 +118,7 @@ def side_memory(env: EnvMap, sim: SimParams, pipeline: Pipeline) -> SideMemory:
         margin_m=sim.memory_margin_m,
         steps=sim.memory_steps,
         range_m=sim.memory_range_m,
+        distance_m=sim.memory_distance_m,
     )
 
 

@@ -44,8 +44,10 @@ class SideMemory:
         margin_m: float,
         steps: int,
         range_m: float,
+        distance_m: float = math.inf,
     ) -> None:
-        """Remember for ``steps`` steps the feet seen up to ``range_m`` ahead of the robot.
+        """Remember the feet seen up to ``range_m`` ahead of the robot until it has driven
+        ``distance_m`` or taken ``steps`` steps since they were last in view.
 
         ``intrinsics`` are those of the plane images it will observe (processing size).
         """
@@ -55,7 +57,10 @@ class SideMemory:
         self.steps = steps
         self.range_m = range_m
         self.points: F64 = np.zeros((0, 2))
+        self.distance_m = distance_m
         self.ages = np.zeros(0, np.int64)
+        self.travelled_m = np.zeros(0, np.float64)
+        """Distance the robot has driven since each point was last in view."""
         self._pitch = math.radians(camera.pitch_deg)
 
     def observe(self, plane: ImageU8, *, cut_rows: int = 0) -> None:
@@ -66,13 +71,31 @@ class SideMemory:
         """
         if len(self.points):
             keep = ~self.in_view(self.points, from_row=cut_rows)
-            self.points, self.ages = self.points[keep], self.ages[keep]
+            self._keep(keep)
         feet = self.feet(plane, cut_rows=cut_rows)
         self.points = np.concatenate([self.points, feet])
         self.ages = np.concatenate([self.ages, np.zeros(len(feet), np.int64)])
+        self.travelled_m = np.concatenate([self.travelled_m, np.zeros(len(feet))])
+
+    def remember(self, points: F64, *, ages: npt.NDArray[np.int64] | None = None) -> None:
+        """Replace the points (robot frame, metres) with these, just seen unless ``ages``."""
+        self.points = np.asarray(points, np.float64).reshape(-1, 2)
+        n = len(self.points)
+        self.ages = np.zeros(n, np.int64) if ages is None else np.asarray(ages, np.int64)
+        self.travelled_m = np.zeros(n)
+
+    def _keep(self, keep: npt.NDArray[np.bool_]) -> None:
+        """Keep only the points where ``keep`` is true."""
+        self.points, self.ages = self.points[keep], self.ages[keep]
+        self.travelled_m = self.travelled_m[keep]
 
     def move(self, translation_m: float, rotation_rad: float) -> None:
-        """Move the points by a step of the robot (T along heading + R/2, then R); age them."""
+        """Move the points by a step of the robot (T along heading + R/2, then R); age them.
+
+        A point is forgotten after ``steps`` steps or ``distance_m`` driven, and beyond
+        twice ``range_m``. A turn on the spot moves the points but wears them out only by
+        steps: what stood beside the robot still does.
+        """
         if not len(self.points):
             return
         half = 0.5 * rotation_rad
@@ -80,8 +103,9 @@ class SideMemory:
         c, s = math.cos(rotation_rad), math.sin(rotation_rad)
         self.points = shifted @ np.array([[c, -s], [s, c]])
         self.ages = self.ages + 1
-        keep = (self.ages <= self.steps) & (np.hypot(*self.points.T) <= 2.0 * self.range_m)
-        self.points, self.ages = self.points[keep], self.ages[keep]
+        self.travelled_m = self.travelled_m + abs(translation_m)
+        keep = (self.ages <= self.steps) & (self.travelled_m <= self.distance_m)
+        self._keep(keep & (np.hypot(*self.points.T) <= 2.0 * self.range_m))
 
     def blocking_side(self, translation_m: float, rotation_rad: float) -> int | None:
         """Return the side (1 left, -1 right) of the nearest point the step would bring the
