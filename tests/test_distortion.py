@@ -99,7 +99,7 @@ def test_files_give_their_coefficients(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ('distortion = [0.1, 0.2, 0.3]\ndistortion_model = "plumb_bob"', "takes 4, 5 or 8"),
+        ('distortion = [0.1, 0.2, 0.3]\ndistortion_model = "plumb_bob"', "takes 4, 5, 8, 12 or 14"),
         ('distortion = [0.1, 0.2, 0.3]\ndistortion_model = "equidistant"', "takes 4 coeff"),
         ('distortion = [0.1, 0, 0, 0]\ndistortion_model = "kannala"', "'kannala' is not sup"),
         ('distortion = "0.1"', "distortion must be a list of numbers"),
@@ -131,6 +131,19 @@ def test_logs_give_their_coefficients(tmp_path: Path, writer: object) -> None:
         found = read_log_calibration(source.paths, source.info, source.topic)
     assert found.calibration is not None, found.note
     assert found.calibration.distortion == pytest.approx(d)
+
+
+def test_a_log_distortion_vpcli_cannot_apply_keeps_its_matrix_and_warns(tmp_path: Path) -> None:
+    spec = CalibrationSpec(topic="/camera/camera_info", d=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0))
+    payloads = [raw_payload(scene(i), "mono8") for i in range(3)]
+    path = write_ros2(tmp_path / "k.mcap", payloads, calibrations=[spec])
+    with McapSource([path], SourceOptions()) as source:
+        assert source.info is not None and source.topic is not None
+        found = read_log_calibration(source.paths, source.info, source.topic)
+    assert found.calibration is not None and found.calibration.fx_px == 50.0
+    assert found.calibration.distortion == ()
+    assert any("takes 4, 5, 8, 12 or 14 coefficients" in w for w in found.warnings)
+    assert any("the frames are not rectified" in w for w in found.warnings)
 
 
 def test_rectified_image_topic_has_no_distortion_left(tmp_path: Path) -> None:

@@ -86,38 +86,45 @@ STANDARD_MODELS = ("", "plumb_bob", "rational_polynomial")
 FISHEYE_MODELS = ("equidistant", "fisheye")
 """Distortion models of OpenCV's fisheye lens model (four coefficients)."""
 
-STANDARD_LENGTHS = (4, 5, 8)
-"""Numbers of coefficients the standard model takes: k1 k2 p1 p2 [k3 [k4 k5 k6]]."""
+STANDARD_LENGTHS = (4, 5, 8, 12, 14)
+"""Numbers of coefficients the standard model takes: k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4
+[τx τy]]]] (OpenCV's radial, tangential, thin prism and tilt terms)."""
 
 
-def check_distortion(coefficients: tuple[float, ...], model: str, where: str) -> None:
-    """Raise UsageError unless the coefficients are finite and fit the named model.
+def distortion_problem(coefficients: tuple[float, ...], model: str) -> str | None:
+    """Return why the coefficients cannot be applied under the named model, or None.
 
     All zeros (or none) fit every model: a camera without distortion.
     """
     for v in coefficients:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise UsageError(f"{where}: distortion coefficients must be finite numbers, not {v!r}")
+            return f"distortion coefficients must be finite numbers, not {v!r}"
     if not any(v != 0.0 for v in coefficients):
-        return
+        return None
     n = len(coefficients)
     if model in FISHEYE_MODELS:
         if n != 4:
-            raise UsageError(
-                f"{where}: the {model} distortion model takes 4 coefficients (k1 k2 k3 k4), got {n}"
-            )
+            return f"the {model} distortion model takes 4 coefficients (k1 k2 k3 k4), got {n}"
     elif model in STANDARD_MODELS:
         if n not in STANDARD_LENGTHS:
-            raise UsageError(
-                f"{where}: {model or 'plumb_bob'} distortion takes 4, 5 or 8 coefficients "
-                f"(k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {n}"
+            return (
+                f"{model or 'plumb_bob'} distortion takes 4, 5, 8, 12 or 14 coefficients "
+                f"(k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]), got {n}"
             )
     else:
         known = ", ".join(m for m in (*STANDARD_MODELS, *FISHEYE_MODELS) if m)
-        raise UsageError(
-            f"{where}: distortion model {model!r} is not supported (known: {known}); "
-            "give the intrinsics of the rectified images with --camera fx,fy,cx,cy instead"
-        )
+        return f"distortion model {model!r} is not supported (known: {known})"
+    return None
+
+
+def check_distortion(coefficients: tuple[float, ...], model: str, where: str) -> None:
+    """Raise UsageError unless the coefficients are finite and fit the named model."""
+    problem = distortion_problem(coefficients, model)
+    if problem is not None:
+        hint = ""
+        if problem.startswith("distortion model"):
+            hint = "; give the intrinsics of the rectified images with --camera fx,fy,cx,cy instead"
+        raise UsageError(f"{where}: {problem}{hint}")
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,8 @@ class Calibration:
     distortion_model: str = ""
     distortion: tuple[float, ...] = ()
     """Lens distortion coefficients in OpenCV's order (ROS ``D``); empty: none given."""
+    dropped_distortion: str = ""
+    """Why a log's distortion coefficients were not used ('' when they were, or none)."""
 
     def __post_init__(self) -> None:
         """Reject non-finite values, non-positive focal lengths and sizes, bad distortion."""

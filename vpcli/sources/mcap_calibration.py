@@ -17,13 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from mcap.reader import NonSeekingReader
 
-from vpcli.core.camera import CameraIntrinsics
+from vpcli.core.camera import CameraIntrinsics, distortion_problem
 from vpcli.errors import UsageError
 from vpcli.sources.calibration import Calibration, foxglove_calibration
 from vpcli.sources.mcap_log import (
@@ -128,6 +128,8 @@ def read_log_calibration(paths: Sequence[Path], info: LogInfo, image: TopicInfo)
         if calibration is None:
             notes.append(f"{t.topic}: K has zero focal lengths (an uncalibrated camera)")
             continue
+        if calibration.dropped_distortion:
+            warnings.append(calibration.dropped_distortion)
         ranked.append((score, t.topic, calibration))
     if not ranked:
         return LogCalibration(
@@ -243,7 +245,28 @@ def _calibration(
     k = data.get("K")
     if isinstance(k, list) and len(k) == 9 and float(k[0]) == 0.0 and float(k[4]) == 0.0:
         return None
-    return foxglove_calibration(data, source=source, origin=origin)
+    d = data.get("D")
+    dropped = ""
+    if isinstance(d, list) and all(isinstance(v, (int, float)) for v in d):
+        kept, dropped = usable_distortion(
+            tuple(float(v) for v in d), str(data.get("distortion_model", "") or ""), origin
+        )
+        data = {**data, "D": list(kept)}
+    cal = foxglove_calibration(data, source=source, origin=origin)
+    return replace(cal, dropped_distortion=dropped) if dropped else cal
+
+
+def usable_distortion(
+    coefficients: tuple[float, ...], model: str, origin: str
+) -> tuple[tuple[float, ...], str]:
+    """Return a log's distortion coefficients, or none and why, when vpcli cannot apply them.
+
+    A log is not the user's to fix: its pinhole intrinsics are still used.
+    """
+    problem = distortion_problem(coefficients, model)
+    if problem is None:
+        return coefficients, ""
+    return (), f"{origin}: {problem}: the frames are not rectified"
 
 
 def _from_camera_info(msg: Any, image_topic: str, source: str, origin: str) -> Calibration | None:
@@ -257,6 +280,7 @@ def _from_camera_info(msg: Any, image_topic: str, source: str, origin: str) -> C
     fx, fy, cx, cy = k[0], k[4], k[2], k[5]
     model = str(getattr(msg, "distortion_model", "") or "")
     d = tuple(float(v) for v in (getattr(msg, "d", None) or getattr(msg, "D", None) or []))
+    d, dropped = usable_distortion(d, model, origin)
     if "image_rect" in image_topic:
         d = ()  # rectified images: no distortion left; P holds their intrinsics
         if len(p) == 12 and p[0] > 0 and p[5] > 0:
@@ -285,4 +309,5 @@ def _from_camera_info(msg: Any, image_topic: str, source: str, origin: str) -> C
         origin=origin,
         distortion_model=model,
         distortion=d,
+        dropped_distortion=dropped,
     )
