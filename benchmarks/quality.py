@@ -606,6 +606,11 @@ def draw_chart(points: Sequence[tuple[str, float, float, float]]) -> Figure:
         Line2D([], [], color="#e65100", ls=":", label="target for the worst scene (issue 9), 0.85"),
     ]
     ax.set_xscale("log")
+    speeds = [fps for *_, fps in points if fps > 0]
+    if speeds:  # at least a factor of 3 wide: differences of a few % are the machine's noise
+        low, high = min(speeds), max(speeds)
+        pad = max(1.0, (3.0 * low / high) ** 0.5)
+        ax.set_xlim(low / pad, high * pad)
     ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 4.0, 5.0, 7.0)))
     ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.xaxis.set_minor_formatter(NullFormatter())
