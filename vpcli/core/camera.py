@@ -132,9 +132,10 @@ class CameraIntrinsics:
     """Pinhole intrinsics in pixels of an image of ``width_px`` x ``height_px``.
 
     ``distortion`` holds the lens distortion coefficients in OpenCV's order (ROS ``D``):
-    k1, k2, p1, p2[, k3[, k4, k5, k6]] for ``plumb_bob`` and ``rational_polynomial``,
-    k1, k2, k3, k4 for ``equidistant`` (fisheye). They act on normalised coordinates, so
-    cropping and resizing keep them. Empty or all zero: a pinhole camera.
+    k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, τx, τy]]]] for ``plumb_bob`` and
+    ``rational_polynomial``, k1, k2, k3, k4 for ``equidistant`` (fisheye). They act on
+    normalised coordinates, so cropping and resizing keep them. Empty or all zero: a
+    pinhole camera.
     """
 
     fx_px: float
