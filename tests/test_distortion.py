@@ -279,6 +279,15 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     assert reported == pytest.approx(float(np.mean(rectified)), abs=1e-6)
     assert abs(float(np.mean(rectified)) - float(np.mean(raw))) > 1e-3  # it made a difference
 
+    # Switched off: the coefficients are recorded, not applied, and evaluate scores as is.
+    off = tmp_path / "off"
+    result = runner.invoke(app, [*args, "--set", "frames.rectify=false", "-o", str(off)])
+    assert result.exit_code == 0, result.output
+    assert "not rectified (frames.rectify = false)" in result.output
+    summary = json.loads((off / "summary.json").read_text())
+    assert summary["intrinsics"]["rectified"] is False
+    assert "rectification_json" not in read_metadata(off / "analysis.mcap")
+
     # The same log with the pinhole K alone: the bent floor's normal is not the ground's.
     result = runner.invoke(app, [*args[:3], "150,150,159.5,119.5", *args[4:], "-o", str(pin)])
     assert result.exit_code == 0, result.output
