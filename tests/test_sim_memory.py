@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from vpcli.sim.maps import CameraParams, EnvMap, Pose
 from vpcli.sim.memory import SideMemory
-from vpcli.sim.render import Renderer, camera_intrinsics
+from vpcli.sim.render import Renderer, camera_intrinsics, floor_row_px
 
 
 def memory_for(
@@ -101,6 +102,31 @@ def test_what_the_camera_sees() -> None:
     outside = np.array([[0.0, 0.3], [0.2, 0.0], [0.5, 0.5], [-0.5, 0.0], [1.5, 0.0]])
     assert memory.in_view(inside).all()
     assert not memory.in_view(outside).any()
+
+
+def test_feet_follow_the_lens_of_the_plane_images() -> None:
+    """A rectifying pipeline's plane images are pinhole: the camera's k1 is not applied twice."""
+    bent = CameraParams(focal_px=150.0, distortion_k1=-0.08)
+    pinhole = replace(bent, distortion_k1=0.0)
+    row = floor_row_px(pinhole, 0.3)  # the floor 0.3 m ahead of the camera, pinhole image
+    column = bent.width_px - 20.0  # near a corner, where the lens bends most
+    pixel = np.array([[column, row]])
+    rectified = SideMemory(
+        bent,
+        camera_intrinsics(bent).undistorted(),
+        radius_m=0.2,
+        margin_m=0.08,
+        steps=150,
+        range_m=1.0,
+    )
+    expected = SideMemory(
+        pinhole, camera_intrinsics(pinhole), radius_m=0.2, margin_m=0.08, steps=150, range_m=1.0
+    ).to_floor(pixel)
+    np.testing.assert_allclose(rectified.to_floor(pixel), expected, atol=1e-9)
+    assert rectified.in_view(expected).all()
+    # the same pixel of a bent (unrectified) plane image sees another floor point
+    bent_memory = memory_for(bent)
+    assert np.abs(bent_memory.to_floor(pixel) - expected).max() > 0.01
 
 
 def test_the_points_move_with_the_robot() -> None:

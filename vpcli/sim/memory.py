@@ -49,7 +49,8 @@ class SideMemory:
         """Remember the feet seen up to ``range_m`` ahead of the robot until it has driven
         ``distance_m`` or taken ``steps`` steps since they were last in view.
 
-        ``intrinsics`` are those of the plane images it will observe (processing size).
+        ``intrinsics`` are those of the plane images it will observe (processing size),
+        with their radial distortion k1 if any: none when the pipeline rectifies the frames.
         """
         self.camera = camera
         self.intrinsics = intrinsics
@@ -62,6 +63,8 @@ class SideMemory:
         self.travelled_m = np.zeros(0, np.float64)
         """Distance the robot has driven since each point was last in view."""
         self._pitch = math.radians(camera.pitch_deg)
+        self._k1 = intrinsics.distortion[0] if intrinsics.has_distortion else 0.0
+        """The radial distortion of the plane images: none once the pipeline rectified them."""
 
     def observe(self, plane: ImageU8, *, cut_rows: int = 0) -> None:
         """Replace what the view now shows: forget the points in it, add the feet it shows.
@@ -130,7 +133,7 @@ class SideMemory:
         """
         h = plane.shape[0]
         far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
-        top = 0 if self.camera.distortion_k1 else max(0, min(h - 1, math.floor(far)))
+        top = 0 if self._k1 else max(0, min(h - 1, math.floor(far)))
         k = max(3, round(FOOT_WINDOW * h) | 1)
         top = max(top, cut_rows)
         if top >= h:
@@ -154,7 +157,7 @@ class SideMemory:
         """Return the floor points the pixels (N, 2: column, row) below the horizon see."""
         k = self.intrinsics
         matrix = np.array([[k.fx_px, 0, k.cx_px], [0, k.fy_px, k.cy_px], [0, 0, 1]], np.float64)
-        dist = np.array([self.camera.distortion_k1, 0.0, 0.0, 0.0, 0.0])
+        dist = np.array([self._k1, 0.0, 0.0, 0.0, 0.0])
         norm = cv2.undistortPoints(pixels.reshape(-1, 1, 2), matrix, dist).reshape(-1, 2)
         xn, yn = norm[:, 0], norm[:, 1]
         down = math.sin(self._pitch) + yn * math.cos(self._pitch)
@@ -173,7 +176,7 @@ class SideMemory:
         x = -points[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
             xn, yn = x / z, y / z
-            gain = 1.0 + self.camera.distortion_k1 * (xn * xn + yn * yn)
+            gain = 1.0 + self._k1 * (xn * xn + yn * yn)
             u = k.fx_px * xn * gain + k.cx_px
             v = k.fy_px * yn * gain + k.cy_px
         near = np.hypot(*points.T) <= self.range_m
