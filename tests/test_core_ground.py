@@ -408,3 +408,73 @@ def test_planar_residuals_convert_as_nan_to_num_did() -> None:
         with np.errstate(over="ignore"):  # its +inf became the largest float64 first
             expected = np.nan_to_num(x, nan=nan).astype(np.float32)
         assert _float32(x, nan=nan).tobytes() == expected.tobytes()
+
+
+def test_texture_strength_is_the_smaller_eigenvalue_of_the_structure_tensor() -> None:
+    # the definition in numpy: 3x3 Sobel / 8 on the frame scaled to a std of 50, 7x7 mean
+    gray = (texture(60, 80, seed=11).astype(np.float32) * 0.6 + 40).astype(np.uint8)
+    image = gray.astype(np.float64) * (50.0 / gray.astype(np.float64).std())
+    gx = cv2.Sobel(image, cv2.CV_64F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(image, cv2.CV_64F, 0, 1, ksize=3) / 8.0
+    a, b, c = (cv2.blur(v, (7, 7)) for v in (gx * gx, gx * gy, gy * gy))
+    expected = 0.5 * (a + c) - np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    got = texture_strength(gray)
+    assert got.dtype == np.float32 and got.shape == gray.shape
+    np.testing.assert_allclose(got, expected, rtol=1e-3, atol=1e-3 * float(expected.max()))
+
+
+def test_forward_backward_error_follows_the_reverse_flow_sampled_bilinearly() -> None:
+    from vpcli.core.confidence import forward_backward_error_at
+
+    rng = np.random.default_rng(12)
+    flow = rng.normal(0.0, 2.0, (30, 40, 2)).astype(np.float32)
+    # a reverse flow linear in the pixel: sampled bilinearly anywhere it is exact (OpenCV's
+    # remap weights come in 1/32 steps: a 0.1 px/px slope gives at most 0.01 px error)
+    ys, xs = np.mgrid[0:30, 0:40].astype(np.float32)
+    reverse = np.stack([0.1 * xs - 1.0, -0.05 * ys + 0.5], axis=-1).astype(np.float32)
+    y, x = 11, 17
+    flow[y, x] = (3.5, 2.5)  # between pixels: nearest sampling would be 0.06 px off
+    err = forward_backward_error(flow, reverse)
+    tx, ty = x + float(flow[y, x, 0]), y + float(flow[y, x, 1])
+    back = np.array([0.1 * tx - 1.0, -0.05 * ty + 0.5])
+    assert float(err[y, x]) == pytest.approx(float(np.hypot(*(flow[y, x] + back))), abs=0.01)
+    assert np.isinf(err[np.rint(xs + flow[..., 0]) > 45]).all()  # lands outside the frame
+    at = forward_backward_error_at(flow, reverse, np.array([x, 39]), np.array([y, 0]))
+    np.testing.assert_allclose(at, [err[y, x], err[0, 39]], rtol=1e-5)
+
+
+def test_a_motion_scored_twice_is_scored_as_once() -> None:
+    """The region's and the prior's candidates often grow to one fit; both keep their origin."""
+    import dataclasses
+
+    from vpcli.core.ground import Samples, _evaluate, candidates, nominal_camera
+
+    # the prior is 1.5 px off the floor: it grows to the floor's fit, which does not agree
+    # with it once agreement allows no more than 1 px (continuity_tolerance_rel 0)
+    params = PipelineParams().with_overrides({"ground.continuity_tolerance_rel": 0.0})
+    matrix = floor_homography()
+    prior = np.array([[1.0, 0.0, 1.5], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ matrix
+    gx, gy = np.meshgrid(np.arange(4.0, 320, 8), np.arange(4.0, 240, 8))
+    src = np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
+    mapped = np.c_[src, np.ones(len(src))] @ matrix.T
+    rng = np.random.default_rng(13)
+    dst = (mapped[:, :2] / mapped[:, 2:] + rng.normal(0, 0.05, src.shape)).astype(np.float32)
+    region = (src[:, 1] > 150) & (src[:, 0] > 80) & (src[:, 0] < 240)
+    samples = Samples(src, dst, np.ones(len(src), bool), region)
+    common = {
+        "plane": params.plane,
+        "ground": params.ground,
+        "tolerance_px": 0.6,
+        "camera": nominal_camera((240, 320)),
+        "prior": prior,
+        "has_intrinsics": False,
+    }
+    found = candidates(samples, threshold_px=0.3, **common)  # type: ignore[arg-type]
+    assert [c.origin for c in found] == ["region", "prior"]
+    assert found[0].fit.matrix.tobytes() == found[1].fit.matrix.tobytes()  # grown to one fit
+    assert [c.agrees_with_prior for c in found] == [False, True]
+    for c in found:
+        alone = _evaluate(c.fit.matrix, c.origin, samples, **common)  # type: ignore[arg-type]
+        fields = [f.name for f in dataclasses.fields(c) if f.name not in ("fit", "normal")]
+        assert [getattr(c, f) for f in fields] == [getattr(alone, f) for f in fields]
+        np.testing.assert_array_equal(c.normal, alone.normal)

@@ -44,21 +44,25 @@ def _round_trip(
     flow: FloatArray, xs: FloatArray, ys: FloatArray, reverse: FloatArray
 ) -> FloatArray:
     """Return |flow + reverse(x + flow)| for flows at pixels (xs, ys) (..., 2)."""
-    map_x = np.asarray(xs + flow[..., 0], np.float32)
-    map_y = np.asarray(ys + flow[..., 1], np.float32)
-    shape = map_x.shape
-    if map_x.ndim == 1:  # remap takes 2-D maps; it samples each point alike
-        map_x, map_y = map_x[:, None], map_y[:, None]
+    shape = flow.shape[:-1]
+    maps = np.empty((*shape, 2), np.float32)
+    np.add(xs, flow[..., 0], out=maps[..., 0])
+    np.add(ys, flow[..., 1], out=maps[..., 1])
+    if maps.ndim == 2:  # remap takes 2-D maps; it samples each point alike
+        maps = maps[:, None]
     back = cv2.remap(
         reverse,
-        map_x,
-        map_y,
+        maps,
+        None,
         interpolation=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=(np.nan, np.nan),
     ).reshape(*shape, 2)
-    err = np.hypot(flow[..., 0] + back[..., 0], flow[..., 1] + back[..., 1])
-    return np.asarray(np.nan_to_num(err, nan=np.inf), np.float32)
+    back += flow
+    err = np.asarray(cv2.magnitude(back[..., 0].copy(), back[..., 1].copy()), np.float32)
+    err = err.reshape(shape)
+    err[np.isnan(err)] = np.inf
+    return err
 
 
 def texture_strength(gray: ImageU8, *, window_px: int = 7) -> FloatArray:
@@ -69,17 +73,13 @@ def texture_strength(gray: ImageU8, *, window_px: int = 7) -> FloatArray:
     the value does not depend on the exposure or contrast of the whole frame: about the
     squared contrast of the weaker direction of a frame of ordinary contrast.
     """
-    image = gray.astype(np.float32)
-    image *= 50.0 / max(float(image.std()), 1.0)
-    gx = cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    gy = cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    k = (window_px, window_px)
-    a = cv2.boxFilter(gx * gx, -1, k)
-    b = cv2.boxFilter(gx * gy, -1, k)
-    c = cv2.boxFilter(gy * gy, -1, k)
-    half_trace = 0.5 * (a + c)
-    root = np.sqrt(np.maximum(0.25 * (a - c) ** 2 + b * b, 0.0))
-    return np.asarray(half_trace - root, np.float32)
+    # cv2.cornerMinEigenVal on 8-bit input divides the derivatives by 4 * window * 255 and
+    # sums over the window: 255**2 / 4 from the Sobel scale 1/8 and the mean used here
+    image = np.ascontiguousarray(gray, np.uint8)
+    scale = 50.0 / max(float(cv2.meanStdDev(image)[1][0, 0]), 1.0)
+    value = cv2.cornerMinEigenVal(image, window_px, ksize=3)
+    value *= np.float32(scale * scale * 255.0 * 255.0 / 4.0)
+    return np.asarray(value, np.float32)
 
 
 def trusted_flow(

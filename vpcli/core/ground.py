@@ -34,6 +34,7 @@ backward flow, the default) to the other frame.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -397,6 +398,22 @@ def candidates(
                 matrix = fitted
         return matrix
 
+    scored: dict[bytes, Candidate] = {}
+
+    def evaluate(matrix: F64, origin: str) -> Candidate:
+        """Score a candidate; a motion already scored differs in its origin and agreement only.
+
+        The region's and the prior's candidates often grow to the same fit.
+        """
+        key = matrix.tobytes()
+        seen = scored.get(key)
+        if seen is not None and (origin == "prior" or seen.origin != "prior"):
+            agrees = True if origin == "prior" else seen.agrees_with_prior
+            return dataclasses.replace(seen, origin=origin, agrees_with_prior=agrees)
+        found = _evaluate(matrix, origin, samples, **common)  # type: ignore[arg-type]
+        scored[key] = found
+        return found
+
     trusted = samples.trusted
     if ground.use_region:
         sel = trusted & samples.region
@@ -405,9 +422,9 @@ def candidates(
                 samples.src[sel], samples.dst[sel], plane, threshold_px=threshold_px
             )
             if fit is not None:
-                out.append(_evaluate(grow(fit.matrix), "region", samples, **common))  # type: ignore[arg-type]
+                out.append(evaluate(grow(fit.matrix), "region"))
     if prior is not None and ground.continuity:
-        out.append(_evaluate(grow(prior), "prior", samples, **common))  # type: ignore[arg-type]
+        out.append(evaluate(grow(prior), "prior"))
     if any(c.valid and c.agrees_with_prior and c.region_support >= SETTLED_SUPPORT for c in out):
         return out  # the ground continues, well supported: the sequential fits are skipped
     left = trusted.copy()
@@ -419,7 +436,7 @@ def candidates(
         )
         if fit is None:
             break
-        out.append(_evaluate(fit.matrix, "sequential", samples, **common))  # type: ignore[arg-type]
+        out.append(evaluate(fit.matrix, "sequential"))
         inl = inliers_of(
             fit.matrix, samples, tolerance_px=tolerance_px, tolerance_rel=plane.tolerance_rel
         )
