@@ -50,13 +50,16 @@ def _round_trip(
     np.add(ys, flow[..., 1], out=maps[..., 1])
     if maps.ndim == 2:  # remap takes 2-D maps; it samples each point alike
         maps = maps[:, None]
-    back = cv2.remap(
-        reverse,
-        maps,
-        None,
-        interpolation=cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=(np.nan, np.nan),
+    back: FloatArray = np.asarray(
+        cv2.remap(
+            reverse,
+            maps,
+            None,
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(np.nan, np.nan),
+        ),
+        np.float32,
     ).reshape(*shape, 2)
     back += flow
     err = np.asarray(cv2.magnitude(back[..., 0].copy(), back[..., 1].copy()), np.float32)
@@ -77,7 +80,7 @@ def texture_strength(gray: ImageU8, *, window_px: int = 7) -> FloatArray:
     # sums over the window: 255**2 / 4 from the Sobel scale 1/8 and the mean used here
     image = np.ascontiguousarray(gray, np.uint8)
     scale = 50.0 / max(float(cv2.meanStdDev(image)[1][0, 0]), 1.0)
-    value = cv2.cornerMinEigenVal(image, window_px, ksize=3)
+    value: FloatArray = np.asarray(cv2.cornerMinEigenVal(image, window_px, ksize=3), np.float32)
     value *= np.float32(scale * scale * 255.0 * 255.0 / 4.0)
     return np.asarray(value, np.float32)
 
