@@ -6,10 +6,13 @@ Measures, per setting (the defaults and the paper's method, docs/paper.toml):
 - the highway dashcam: the share of plane in the lane polygon ahead and in the sky box;
 - the OpenBot indoor log: the share of plane in the lower half of each frame (all floor) and
   in the top eight rows (wall);
-- the status counts of every clip.
+- the status counts of every clip;
+- with ``--strides``, the same measures at the defaults with only every k-th frame of each
+  clip: the clip at 1/k of its frame rate, k times the motion per frame.
 
     python benchmarks/realdata.py --out docs             # writes the section of benchmarks.md
     python benchmarks/realdata.py --quick                # a few frames per clip, prints only
+    python benchmarks/realdata.py --out docs --strides 1,2,3   # also at lower frame rates
 
 The section between the realdata markers of docs/benchmarks.md is replaced; the overlay
 pictures go to docs/realdata-<clip>.png.
@@ -46,6 +49,8 @@ DASHCAM_LANE_PX = np.array([(330, 520), (700, 520), (560, 380), (440, 380)], np.
 """The lane straight ahead in the 960x540 dashcam frames (always road)."""
 DASHCAM_SKY_PX = (0, 0, 600, 110)
 """x, y, width, height of the sky box of the dashcam frames (never road)."""
+OVERLAY_FRAME = 24
+"""The frame of each clip shown in the overlay pictures (with a stride: the next one kept)."""
 OPENBOT_TOP_ROWS = 8
 """The top rows of the OpenBot frames that are wall (of 96)."""
 
@@ -110,13 +115,20 @@ class ClipResult:
         return self.statuses.get("ok", 0) / n if n else 0.0
 
 
-def frames_of(clip: Clip, limit: int | None) -> Iterator[tuple[int, int, np.ndarray]]:
-    """Yield (index, timestamp_ns, image) of a clip, read as `vpcli analyze` reads it."""
+def frames_of(
+    clip: Clip, limit: int | None, *, stride: int = 1
+) -> Iterator[tuple[int, int, np.ndarray]]:
+    """Yield (index, timestamp_ns, image) of a clip, read as `vpcli analyze` reads it.
+
+    ``stride`` k keeps every k-th frame (the first, k+1-th, ...) with its own index and time:
+    the clip at 1/k of its frame rate. ``limit`` counts the frames read before the stride.
+    """
     with open_source([clip.path], SourceOptions(fps=clip.fps)) as source:
         for k, frame in enumerate(source):
             if limit is not None and k >= limit:
                 return
-            yield frame.index, frame.timestamp_ns, frame.image
+            if k % stride == 0:
+                yield frame.index, frame.timestamp_ns, frame.image
 
 
 def share(plane: np.ndarray, region: np.ndarray) -> float:
@@ -216,15 +228,15 @@ class Overlay:
 
 
 def run_clip(
-    params: PipelineParams, clip: Clip, *, limit: int | None, overlay_at: int
+    params: PipelineParams, clip: Clip, *, limit: int | None, overlay_at: int, stride: int = 1
 ) -> tuple[ClipResult, Overlay | None]:
-    """Run the pipeline over a clip and score every analysed frame."""
+    """Run the pipeline over a clip (every ``stride``-th frame) and score every analysed frame."""
     acc = ClipResult(clip.name)
     scorer = SCORERS[clip.name](clip)
     pipeline = Pipeline(params, layers=True)
     overlay: Overlay | None = None
     t0 = time.perf_counter()
-    for index, stamp, image in frames_of(clip, limit):
+    for index, stamp, image in frames_of(clip, limit, stride=stride):
         _full_shape[clip.name] = (image.shape[0], image.shape[1])
         result = pipeline.step(image, frame_index=index, timestamp_ns=stamp)
         if result is None:
@@ -301,8 +313,68 @@ def pct(v: float) -> str:
     return f"{100 * v:.1f} %"
 
 
-def markdown(results: dict[str, dict[str, ClipResult]], command: str, pictures: list[str]) -> str:
-    """Return the Markdown section of the results."""
+def measure_cells(per: dict[str, ClipResult]) -> list[str]:
+    """Return the table cells of one setting's clips: CamVid, dashcam, OpenBot ('-' if absent)."""
+    c, d, o = per.get("camvid"), per.get("dashcam"), per.get("openbot")
+    cells = (
+        [f"{c.mean('iou_ground'):.3f}", f"{c.mean('iou_road'):.3f}", pct(c.share_ok())]
+        if c
+        else ["-"] * 3
+    )
+    cells += (
+        [pct(d.mean("lane_plane")), pct(d.mean("sky_plane")), pct(d.share_ok())] if d else ["-"] * 3
+    )
+    cells += (
+        [pct(o.mean("lower_plane")), pct(o.mean("top_plane")), pct(o.share_ok())]
+        if o
+        else ["-"] * 3
+    )
+    return cells
+
+
+MEASURE_HEADER = (
+    "| CamVid IoU ground | CamVid IoU road | CamVid ok | dashcam lane plane "
+    "| dashcam sky plane | dashcam ok | OpenBot lower half plane | OpenBot top rows plane "
+    "| OpenBot ok |"
+)
+
+
+def kept(k: int) -> str:
+    """Name which frames a stride keeps: 'every frame', 'every 2nd', ..."""
+    if k == 1:
+        return "every frame"
+    return f"every {k}{ {2: 'nd', 3: 'rd'}.get(k, 'th') }"
+
+
+def stride_lines(strided: dict[int, dict[str, ClipResult]]) -> list[str]:
+    """Return the table of the defaults at lower frame rates (every k-th frame of each clip)."""
+    rates = [c.fps for c in CLIPS]
+    lines = [
+        "",
+        "### Lower frame rates",
+        "",
+        "The defaults with only every k-th frame of each clip kept (`--strides`): each clip at",
+        "1/k of its frame rate, so k times the motion between the frames of a pair. The",
+        "targets of issue 9 are set at the clips' own rates (k = 1). Frame rates, CamVid /",
+        "dashcam / OpenBot: "
+        + "; ".join(f"k = {k}: " + " / ".join(f"{r / k:.1f} Hz" for r in rates) for k in strided)
+        + ".",
+        "",
+        "| frames kept " + MEASURE_HEADER,
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k in sorted(strided):
+        lines.append("| " + " | ".join([kept(k), *measure_cells(strided[k])]) + " |")
+    return lines
+
+
+def markdown(
+    results: dict[str, dict[str, ClipResult]],
+    command: str,
+    pictures: list[str],
+    strided: dict[int, dict[str, ClipResult]] | None = None,
+) -> str:
+    """Return the Markdown section of the results (and of the lower frame rates, if measured)."""
     lines = [
         MARK_START,
         "## Real footage (`benchmarks/realdata.py`)",
@@ -318,30 +390,11 @@ def markdown(results: dict[str, dict[str, ClipResult]], command: str, pictures: 
         "clips, so these figures are optimistic; held-out sequences are measured outside the",
         "repository.",
         "",
-        "| setting | CamVid IoU ground | CamVid IoU road | CamVid ok | dashcam lane plane "
-        "| dashcam sky plane | dashcam ok | OpenBot lower half plane | OpenBot top rows plane "
-        "| OpenBot ok |",
+        "| setting " + MEASURE_HEADER,
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, per in results.items():
-        c, d, o = per.get("camvid"), per.get("dashcam"), per.get("openbot")
-        cells = [label]
-        cells += (
-            [f"{c.mean('iou_ground'):.3f}", f"{c.mean('iou_road'):.3f}", pct(c.share_ok())]
-            if c
-            else ["-"] * 3
-        )
-        cells += (
-            [pct(d.mean("lane_plane")), pct(d.mean("sky_plane")), pct(d.share_ok())]
-            if d
-            else ["-"] * 3
-        )
-        cells += (
-            [pct(o.mean("lower_plane")), pct(o.mean("top_plane")), pct(o.share_ok())]
-            if o
-            else ["-"] * 3
-        )
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join([label, *measure_cells(per)]) + " |")
     lines += ["", "Status counts (frames analysed):", ""]
     lines += [
         "| setting | clip | ok | no_plane | no_motion | frames/s |",
@@ -364,6 +417,8 @@ def markdown(results: dict[str, dict[str, ClipResult]], command: str, pictures: 
         for k in range(n):
             row = [f"{camvid[label].measures['iou_ground'][k]:.3f}" for label in labels]
             lines.append(f"| {k + 1} | " + " | ".join(row) + " |")
+    if strided:
+        lines += stride_lines(strided)
     lines += [""]
     for pic in pictures:
         lines.append(f"![{pic}]({pic})")
@@ -392,7 +447,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clips", default="camvid,dashcam,openbot")
     parser.add_argument("--config", type=Path, action="append", default=[])
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+    parser.add_argument(
+        "--strides",
+        default="1",
+        help="also measure the defaults on every k-th frame, for each k listed (e.g. 1,2,3)",
+    )
     args = parser.parse_args(argv)
+    try:
+        strides = sorted({int(k) for k in args.strides.split(",")})
+    except ValueError:
+        parser.error(f"--strides takes whole numbers separated by commas, not {args.strides!r}")
+    if not strides or strides[0] < 1:
+        parser.error("--strides: each k must be at least 1")
     if not REALDATA.is_dir():
         print(f"no real data at {REALDATA}: nothing to measure", file=sys.stderr)
         return 0
@@ -401,13 +467,16 @@ def main(argv: list[str] | None = None) -> int:
     limit = 6 if args.quick else None
     results: dict[str, dict[str, ClipResult]] = {}
     pictures: list[str] = []
+    defaults_overlay: dict[str, Overlay] = {}
     for clip in chosen:
         overlays: list[tuple[str, Overlay]] = []
         for label, params in settings(extra).items():
-            r, ov = run_clip(params, clip, limit=limit, overlay_at=24)
+            r, ov = run_clip(params, clip, limit=limit, overlay_at=OVERLAY_FRAME)
             results.setdefault(label, {})[clip.name] = r
             if ov is not None:
                 overlays.append((label, ov))
+                if label == "defaults":
+                    defaults_overlay[clip.name] = ov
             print(
                 f"{label:28s} {clip.name:8s} "
                 + " ".join(f"{k}={r.mean(k):.3f}" for k in sorted(r.measures))
@@ -424,6 +493,41 @@ def main(argv: list[str] | None = None) -> int:
             name = f"realdata-{clip.name}.png"
             draw_overlays(clip, overlays, args.out / name, truth)
             pictures.append(name)
+    strided: dict[int, dict[str, ClipResult]] = {}
+    if len(strides) > 1 or strides[0] > 1:
+        strided[1] = results.get("defaults", {})
+        panels: dict[str, list[tuple[str, Overlay]]] = {
+            name: [("defaults, every frame", ov)] for name, ov in defaults_overlay.items()
+        }
+        for k in strides:
+            if k == 1:
+                continue
+            at = OVERLAY_FRAME + (-OVERLAY_FRAME) % k  # the first kept frame from there on
+            for clip in chosen:
+                r, ov = run_clip(PipelineParams(), clip, limit=limit, overlay_at=at, stride=k)
+                strided.setdefault(k, {})[clip.name] = r
+                if ov is not None:
+                    panels.setdefault(clip.name, []).append((f"defaults, {kept(k)} frame", ov))
+                print(
+                    f"{'defaults, ' + kept(k) + ' frame':28s} {clip.name:8s} "
+                    + " ".join(f"{m}={r.mean(m):.3f}" for m in sorted(r.measures))
+                    + f" ok={r.share_ok():.2f}",
+                    flush=True,
+                )
+        if args.out is not None:
+            for clip in chosen:
+                if len(panels.get(clip.name, [])) > 1:
+                    name = f"realdata-{clip.name}-strides.png"
+                    truth = None
+                    if clip.name == "camvid":
+                        index = panels[clip.name][0][1].frame_index
+                        truth = read_mask(clip.path.parent / "masks_ground" / f"{index:06d}.png")
+                    draw_overlays(clip, panels[clip.name], args.out / name, truth)
+                    pictures.append(name)
+    labelled = dict(results)
+    for k, per in strided.items():
+        if k > 1:
+            labelled[f"defaults, {kept(k)} frame"] = per
     if args.json is not None:
         args.json.write_text(
             json.dumps(
@@ -435,14 +539,17 @@ def main(argv: list[str] | None = None) -> int:
                         }
                         for n, r in per.items()
                     }
-                    for label, per in results.items()
+                    for label, per in labelled.items()
                 },
                 indent=2,
             )
         )
     if args.out is not None and not args.quick:
         command = "python benchmarks/realdata.py --out docs"
-        write_section(args.out / "benchmarks.md", markdown(results, command, pictures))
+        if args.strides != "1":
+            command += f" --strides {','.join(str(k) for k in strides)}"
+        section = markdown(results, command, pictures, strided)
+        write_section(args.out / "benchmarks.md", section)
     return 0
 
 

@@ -40,3 +40,27 @@ def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(tmp_path: 
     # the ground rule keeps the lane ahead and drops the sky where the paper's rule fails
     d = figures["defaults"]["dashcam"]["means"]
     assert d["lane_plane"] > 0.5 > d["sky_plane"]
+
+
+def test_strides_keep_every_kth_frame_and_are_reported(tmp_path: Path) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import realdata
+    finally:
+        sys.path.pop(0)
+    clip = next(c for c in realdata.CLIPS if c.name == "openbot")
+    frames = list(realdata.frames_of(clip, 7, stride=3))
+    every = list(realdata.frames_of(clip, 7))
+    assert [f[0] for f in frames] == [every[k][0] for k in (0, 3, 6)]
+    assert [f[1] for f in frames] == [every[k][1] for k in (0, 3, 6)]
+    out = tmp_path / "figures.json"
+    assert realdata.main(["--quick", "--strides", "1,2", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    strided = figures["defaults, every 2nd frame"]
+    assert set(strided) == {"camvid", "dashcam", "openbot"}
+    for clip_figures in strided.values():
+        assert sum(clip_figures["statuses"].values()) == 2  # 6 frames read, 3 kept: 2 pairs
+    section = realdata.stride_lines({1: {}, 2: {}})
+    assert "| every 2nd | - |" in "\n".join(section)
+    with pytest.raises(SystemExit):
+        realdata.main(["--quick", "--strides", "0"])
