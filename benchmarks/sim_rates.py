@@ -51,7 +51,7 @@ class Task:
     seed: int
     start_jitter_m: float
     heading_jitter_deg: float
-    overrides: tuple[tuple[str, float], ...]
+    overrides: tuple[tuple[str, float | bool], ...]
     sim_overrides: tuple[tuple[str, float], ...] = ()
 
 
@@ -163,8 +163,9 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="SECTION.KEY=VALUE",
-        help="pipeline parameter override (a number), repeatable; sim.KEY sets the robot's "
-        "SimParams (1 or 0 for a switch: --set sim.memory=0)",
+        help="pipeline parameter override (a number, or true or false for a switch), "
+        "repeatable; sim.KEY sets the robot's SimParams (1 or 0 for a switch: --set "
+        "sim.memory=0)",
     )
     args = ap.parse_args(argv)
     if args.quick:
@@ -175,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         if key.startswith("sim."):
             sim_value(key[4:], float(value))  # fail early on an unknown key
             sim_overrides.append((key[4:], float(value)))
+        elif value.lower() in ("true", "false"):
+            overrides.append((key, value.lower() == "true"))
         else:
             overrides.append((key, float(value)))
     errors = [args.error] if args.errors_only else [args.error, 0.0]

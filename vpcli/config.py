@@ -334,6 +334,15 @@ class GroundParams(_Section):
         "the ground's, by `rival_margin_px`, in patches of at least `rival_min_area`, are "
         "not ground. A wall near the floor moves like the floor within the tolerance.",
     )
+    region_fallback: bool = param(
+        True,
+        "When no candidate is valid, try the region's own fit, not grown onto the view.",
+        doc="The region's robust fit refitted on the region's inliers only, scored like the "
+        "others; not valid without translational parallax in the region (a turn on the "
+        "spot). Driving at a wall that fills most of the view, every grown candidate is a "
+        "compromise between the floor and the wall, which the normal check (with "
+        "intrinsics) rejects, while the floor still fills the ground region.",
+    )
     rival_ratio: float = param(
         0.6,
         "A pixel goes to the rival where its residual is under this share of the ground's.",

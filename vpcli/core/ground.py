@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -99,6 +100,8 @@ class Candidate:
     reason: str = ""
     region_residual_px: float = math.inf
     """The median flow residual on the region's trusted samples (inf without them)."""
+    region_parallax_px: float = 0.0
+    """The median translational parallax of the region's trusted inliers (0 without them)."""
 
 
 def nominal_camera(shape: tuple[int, int]) -> F64:
@@ -313,7 +316,19 @@ def _evaluate(
     fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
     residual = float(np.median(res[region])) if n_region else math.inf
     return Candidate(
-        fit, origin, support, n_region, share, agrees, row, top, normal, valid, reason, residual
+        fit,
+        origin,
+        support,
+        n_region,
+        share,
+        agrees,
+        row,
+        top,
+        normal,
+        valid,
+        reason,
+        residual,
+        region_flow,
     )
 
 
@@ -415,6 +430,7 @@ def candidates(
         return found
 
     trusted = samples.trusted
+    region_fit: F64 | None = None
     if ground.use_region:
         sel = trusted & samples.region
         if int(sel.sum()) >= 8:
@@ -422,13 +438,68 @@ def candidates(
                 samples.src[sel], samples.dst[sel], plane, threshold_px=threshold_px
             )
             if fit is not None:
+                region_fit = fit.matrix
                 out.append(evaluate(grow(fit.matrix), "region"))
     if prior is not None and ground.continuity:
         out.append(evaluate(grow(prior), "prior"))
     if any(c.valid and c.agrees_with_prior and c.region_support >= SETTLED_SUPPORT for c in out):
         return out  # the ground continues, well supported: the sequential fits are skipped
-    left = trusted.copy()
-    for _ in range(ground.candidates):
+    out += _sequential(
+        samples,
+        plane=plane,
+        tolerance_px=tolerance_px,
+        threshold_px=threshold_px,
+        count=ground.candidates,
+        evaluate=evaluate,
+    )
+    if ground.region_fallback and region_fit is not None and not any(c.valid for c in out):
+        out.append(_region_only(region_fit, samples, plane, ground, tolerance_px, evaluate))
+    return out
+
+
+def _region_only(
+    matrix: F64,
+    samples: Samples,
+    plane: PlaneParams,
+    ground: GroundParams,
+    tolerance_px: float,
+    evaluate: Callable[[F64, str], Candidate],
+) -> Candidate:
+    """Return the region's robust fit refitted on the region's inliers only, scored.
+
+    Without growth onto the rest of the view: when a wall fills most of it, every grown
+    candidate is a compromise between the floor and the wall, which the normal check rejects,
+    while the floor still fills the region. Under a turn on the spot there is no parallax to
+    tell planes apart; such a candidate is not valid.
+    """
+    region = samples.trusted & samples.region
+    for _ in range(2):
+        keep = region & inliers_of(
+            matrix, samples, tolerance_px=tolerance_px, tolerance_rel=plane.tolerance_rel
+        )
+        fitted = refit(samples, keep, plane)
+        if fitted is not None:
+            matrix = fitted
+    found = evaluate(matrix, "region-only")
+    scale = tolerance_px / plane.tolerance_px if plane.tolerance_px > 0 else 1.0
+    if found.valid and found.region_parallax_px < ground.min_parallax_px * scale:
+        return dataclasses.replace(found, valid=False, reason="no parallax in the ground region")
+    return found
+
+
+def _sequential(
+    samples: Samples,
+    *,
+    plane: PlaneParams,
+    tolerance_px: float,
+    threshold_px: float,
+    count: int,
+    evaluate: Callable[[F64, str], Candidate],
+) -> list[Candidate]:
+    """Return robust fits one after another on the trusted samples the previous ones left."""
+    out: list[Candidate] = []
+    left = samples.trusted.copy()
+    for _ in range(count):
         if int(left.sum()) < 8:
             break
         fit = fit_planar_motion(

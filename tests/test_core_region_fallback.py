@@ -1,0 +1,80 @@
+"""The region's own fit as the ground when every grown candidate fails (ground.region_fallback)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from vpcli.config import PipelineParams
+from vpcli.core import Pipeline, Status
+from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.render import Renderer, camera_intrinsics
+
+ON = PipelineParams().with_overrides({"ground.region_fallback": True})
+OFF = PipelineParams().with_overrides({"ground.region_fallback": False})
+
+
+def _renderer() -> Renderer:
+    """A wall across the view from x = 5 m on, seen by the simulator's default camera."""
+    occ = np.zeros((200, 200), bool)
+    occ[:, 100:] = True
+    env = EnvMap(
+        name="wall",
+        occupied=occ,
+        metres_per_pixel=0.05,
+        start=Pose(3.0, 5.0, 0.0),
+        camera=CameraParams(),
+        obstacle_height_m=1.0,
+    )
+    return Renderer(env)
+
+
+def _run(params: PipelineParams, poses: list[Pose]) -> list[tuple[Status, float]]:
+    """Return (status, IoU of the plane with the rendered floor) per pair, with intrinsics."""
+    renderer = _renderer()
+    pipeline = Pipeline(params, layers=True, intrinsics=camera_intrinsics(renderer.camera))
+    out = []
+    for k, pose in enumerate(poses):
+        frame = renderer.render(pose)
+        r = pipeline.step(frame.image, frame_index=k, timestamp_ns=k * 100_000_000)
+        if r is None:
+            continue
+        assert r.layers is not None
+        plane = r.layers.dominant_plane > 0
+        h, w = plane.shape
+        truth = cv2.resize(frame.floor_mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        iou = float((plane & truth).sum()) / max(1, int((plane | truth).sum()))
+        out.append((r.status, iou))
+    return out
+
+
+def _approach(far_m: float, near_m: float, frames: int) -> list[Pose]:
+    """Poses driving straight at the wall, the distance shrinking geometrically."""
+    face = 5.0 - CameraParams().forward_offset_m
+    return [
+        Pose(face - far_m * (near_m / far_m) ** (k / (frames - 1)), 5.0, 0.0) for k in range(frames)
+    ]
+
+
+def test_near_a_wall_the_regions_own_fit_is_the_floor() -> None:
+    poses = _approach(2.0, 0.35, 40)
+    on, off = _run(ON, poses), _run(OFF, poses)
+    lost = next(k for k, (s, _) in enumerate(off) if s is Status.NO_PLANE)
+    # until then a grown candidate is valid and the fallback is not tried: the same results
+    assert lost >= 20
+    assert on[:lost] == off[:lost]
+    # then the grown candidates are compromises with the wall, rejected by the normal check,
+    # while the floor still fills the ground region: its own fit is the floor
+    assert all(s is Status.NO_PLANE for s, _ in off[lost:])
+    status, iou = on[lost]
+    assert status is Status.OK and iou > 0.8
+    assert sum(s is Status.OK for s, _ in on[lost:]) > 1
+
+
+def test_a_turn_on_the_spot_has_no_ground_with_the_fallback_too() -> None:
+    """Without translation nothing tells the floor from the wall: still no_plane."""
+    poses = [Pose(3.0, 5.0, 0.03 * k) for k in range(8)]
+    on = _run(ON, poses)
+    off = _run(OFF, poses)
+    assert [s for s, _ in on] == [s for s, _ in off]
+    assert sum(s is Status.NO_PLANE for s, _ in on) >= 3
