@@ -6,6 +6,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.sim.maps import CameraParams, EnvMap, Pose
+
 
 def texture(height: int, width: int, *, seed: int = 0, blur_px: float = 1.5) -> np.ndarray:
     """Return a band-limited random texture, uint8, full contrast."""
@@ -54,3 +56,17 @@ def forward_pair(
         a[obstacle] = patch[obstacle]
         b[obstacle] = patch[obstacle]
     return a, b
+
+
+def wall_env(start_x_m: float) -> EnvMap:
+    """Return a 10 m map with a 1 m high wall across it from x = 5 m on, robot at y = 5 m."""
+    occ = np.zeros((200, 200), bool)
+    occ[:, 100:] = True
+    return EnvMap(
+        name="wall",
+        occupied=occ,
+        metres_per_pixel=0.05,
+        start=Pose(start_x_m, 5.0, 0.0),
+        camera=CameraParams(),
+        obstacle_height_m=1.0,
+    )

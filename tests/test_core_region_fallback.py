@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import cv2
-import numpy as np
 
+from tests.synthetic import wall_env
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
-from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.maps import CameraParams, Pose
 from vpcli.sim.render import Renderer, camera_intrinsics
 
 ON = PipelineParams().with_overrides({"ground.region_fallback": True})
@@ -16,17 +16,7 @@ OFF = PipelineParams().with_overrides({"ground.region_fallback": False})
 
 def _renderer() -> Renderer:
     """A wall across the view from x = 5 m on, seen by the simulator's default camera."""
-    occ = np.zeros((200, 200), bool)
-    occ[:, 100:] = True
-    env = EnvMap(
-        name="wall",
-        occupied=occ,
-        metres_per_pixel=0.05,
-        start=Pose(3.0, 5.0, 0.0),
-        camera=CameraParams(),
-        obstacle_height_m=1.0,
-    )
-    return Renderer(env)
+    return Renderer(wall_env(3.0))
 
 
 def _run(params: PipelineParams, poses: list[Pose]) -> list[tuple[Status, float]]:

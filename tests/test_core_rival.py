@@ -7,12 +7,13 @@ import math
 import cv2
 import numpy as np
 
+from tests.synthetic import wall_env
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 from vpcli.core.ground import Candidate, Samples, choose, horizon_row, planar_residual
 from vpcli.core.records import PlaneFit
 from vpcli.core.rival import cede_to_rival, fit_rival
-from vpcli.sim.maps import CameraParams, EnvMap, Pose
+from vpcli.sim.maps import Pose
 from vpcli.sim.render import Renderer
 
 PARAMS = PipelineParams()
@@ -22,17 +23,7 @@ OFF = PARAMS.with_overrides({"ground.rival": False})
 
 def _wall_drive(frames: int = 12) -> list[tuple[np.ndarray, np.ndarray]]:
     """Render a drive straight at a wall across the view, from 1.2 m to 0.7 m (image, floor)."""
-    occ = np.zeros((200, 200), bool)
-    occ[:, 100:] = True  # everything from x = 5 m on
-    env = EnvMap(
-        name="wall",
-        occupied=occ,
-        metres_per_pixel=0.05,
-        start=Pose(4.0, 5.0, 0.0),
-        camera=CameraParams(),
-        obstacle_height_m=1.0,
-    )
-    renderer = Renderer(env)
+    renderer = Renderer(wall_env(4.0))
     out = []
     for k in range(frames):
         distance_m = 1.2 * (0.7 / 1.2) ** (k / (frames - 1))
