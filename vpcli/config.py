@@ -335,13 +335,15 @@ class GroundParams(_Section):
         "not ground. A wall near the floor moves like the floor within the tolerance.",
     )
     region_fallback: bool = param(
-        True,
+        False,
         "When no candidate is valid, try the region's own fit, not grown onto the view.",
         doc="The region's robust fit refitted on the region's inliers only, scored like the "
         "others; not valid without translational parallax in the region (a turn on the "
         "spot). Driving at a wall that fills most of the view, every grown candidate is a "
         "compromise between the floor and the wall, which the normal check (with "
-        "intrinsics) rejects, while the floor still fills the ground region.",
+        "intrinsics) rejects, while the floor still fills the ground region. Off by default: "
+        "in closed loop a few such pairs in front of a wall reversed the robot's turn on "
+        "the spot (docs/method.md).",
     )
     rival_ratio: float = param(
         0.6,
