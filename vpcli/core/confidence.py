@@ -82,7 +82,7 @@ def texture_strength(gray: ImageU8, *, window_px: int = 7) -> FloatArray:
     scale = 50.0 / max(float(cv2.meanStdDev(image)[1][0, 0]), 1.0)
     value: FloatArray = np.asarray(cv2.cornerMinEigenVal(image, window_px, ksize=3), np.float32)
     value *= np.float32(scale * scale * 255.0 * 255.0 / 4.0)
-    return np.asarray(value, np.float32)
+    return value
 
 
 def trusted_flow(

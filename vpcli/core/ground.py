@@ -85,7 +85,7 @@ class Candidate:
 
     fit: PlaneFit
     origin: str
-    """'region', 'prior', 'prior-fit' or 'sequential'."""
+    """'region', 'prior', 'prior-fit', 'sequential' or 'region-only' (ground.region_fallback)."""
     region_support: float
     region_samples: int
     """How many trusted samples the ground region holds (0: no evidence there)."""
