@@ -394,15 +394,16 @@ def candidates(
 
     fits: dict[bytes, F64 | None] = {}
 
-    def grow(matrix: F64) -> F64:
-        """Refit on every trusted sample the motion explains, twice.
+    def grow(matrix: F64, within: BoolArray | None = None) -> F64:
+        """Refit on every trusted sample the motion explains (of ``within`` only), twice.
 
         The fits are kept by the set of samples they were made on: the region's and the
         prior's candidates often grow to the same set, and a set that did not change in the
         second round gives the same fit again.
         """
+        among = samples.trusted if within is None else within
         for _ in range(2):
-            keep = samples.trusted & inliers_of(
+            keep = among & inliers_of(
                 matrix, samples, tolerance_px=tolerance_px, tolerance_rel=plane.tolerance_rel
             )
             key = keep.tobytes()
@@ -453,34 +454,21 @@ def candidates(
         evaluate=evaluate,
     )
     if ground.region_fallback and region_fit is not None and not any(c.valid for c in out):
-        out.append(_region_only(region_fit, samples, plane, ground, tolerance_px, evaluate))
+        # the region's fit grown within the region only: when a wall fills most of the view,
+        # every candidate grown onto it is a compromise between the floor and the wall,
+        # which the normal check rejects, while the floor still fills the region
+        local = evaluate(grow(region_fit, trusted & samples.region), "region-only")
+        out.append(_needs_parallax(local, plane, ground, tolerance_px))
     return out
 
 
-def _region_only(
-    matrix: F64,
-    samples: Samples,
-    plane: PlaneParams,
-    ground: GroundParams,
-    tolerance_px: float,
-    evaluate: Callable[[F64, str], Candidate],
+def _needs_parallax(
+    found: Candidate, plane: PlaneParams, ground: GroundParams, tolerance_px: float
 ) -> Candidate:
-    """Return the region's robust fit refitted on the region's inliers only, scored.
+    """Return the candidate, not valid without translational parallax in the region.
 
-    Without growth onto the rest of the view: when a wall fills most of it, every grown
-    candidate is a compromise between the floor and the wall, which the normal check rejects,
-    while the floor still fills the region. Under a turn on the spot there is no parallax to
-    tell planes apart; such a candidate is not valid.
+    Under a turn on the spot nothing tells the floor from a wall.
     """
-    region = samples.trusted & samples.region
-    for _ in range(2):
-        keep = region & inliers_of(
-            matrix, samples, tolerance_px=tolerance_px, tolerance_rel=plane.tolerance_rel
-        )
-        fitted = refit(samples, keep, plane)
-        if fitted is not None:
-            matrix = fitted
-    found = evaluate(matrix, "region-only")
     scale = tolerance_px / plane.tolerance_px if plane.tolerance_px > 0 else 1.0
     if found.valid and found.region_parallax_px < ground.min_parallax_px * scale:
         return dataclasses.replace(found, valid=False, reason="no parallax in the ground region")
