@@ -799,11 +799,13 @@ def markdown(
         "the frames of the distorted low-wide-glossy camera, and that scene's truth is "
         "rectified the same way before scoring ([inputs.md](inputs.md), lens distortion). "
         "Until 2026-12-23 the coefficients were ignored: 0.914 on that scene with the pinhole "
-        "K on the bent frames. Rectified, its first ten pairs find no ground: no candidate "
-        "explains 30 % of the region's trusted samples (`ground.min_region_support`); their "
-        "median residual to every candidate is 1-2 px until a first ground gives a prediction "
-        "to prewarp with. Rendered through a pinhole lens the same scene scores 0.79, with or "
-        "without K.",
+        "K on the bent frames. Rectified, its first ten pairs found no ground until "
+        "2026-12-24 (0.649): no candidate explained 30 % of the region's trusted samples "
+        "(`ground.min_region_support`), their median residual to every candidate was 1-2 px, "
+        "and without a previous ground there was no prediction to prewarp with. Such pairs "
+        "are now measured again, prewarped by their best candidate (`flow.remeasure`, "
+        "[method.md](method.md#finding-the-ground)). Rendered through a pinhole lens the same "
+        "scene scores 0.79, with or without K.",
         "",
         "### Quality versus speed",
         "",

@@ -126,6 +126,17 @@ class FlowParams(_Section):
         low=0.0,
         high=1e3,
     )
+    remeasure: bool = param(
+        True,
+        "A pair without a ground and without a prediction is measured again, warped by its "
+        "best candidate.",
+        doc="When no candidate is supported well enough (`ground.min_region_support`) and "
+        "there was no previous ground to prewarp with (the first pair, or the ground lost), "
+        "the flow is computed once more with the second image warped by the best valid "
+        "candidate's motion, and the ground chosen on that flow. The flow of a large "
+        "displacement is poor without a warp, and a rough guess of the motion is enough to "
+        "warp by. Costs one more flow on such pairs only. Only with `prewarp`.",
+    )
 
 
 @dataclass(frozen=True)

@@ -458,11 +458,11 @@ def candidates(
         # every candidate grown onto it is a compromise between the floor and the wall,
         # which the normal check rejects, while the floor still fills the region
         local = evaluate(grow(region_fit, trusted & samples.region), "region-only")
-        out.append(_needs_parallax(local, plane, ground, tolerance_px))
+        out.append(needs_parallax(local, plane, ground, tolerance_px))
     return out
 
 
-def _needs_parallax(
+def needs_parallax(
     found: Candidate, plane: PlaneParams, ground: GroundParams, tolerance_px: float
 ) -> Candidate:
     """Return the candidate, not valid without translational parallax in the region.
@@ -505,12 +505,8 @@ def _sequential(
     return out
 
 
-def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
-    """Return the ground among the candidates: the best-supported valid one, or None.
-
-    Supports within TIE_SUPPORT_STEP of each other are equal; ``ground.tie_break`` decides
-    between them.
-    """
+def best_candidate(found: list[Candidate], ground: GroundParams) -> Candidate | None:
+    """Return the best valid candidate, however little it is supported (None: none valid)."""
     valid = [c for c in found if c.valid]
     if not valid:
         return None
@@ -523,7 +519,18 @@ def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
             return (round((c.region_support + bonus) / TIE_SUPPORT_STEP), -c.region_residual_px)
         return (c.region_support + bonus, c.inlier_share)
 
-    best = max(valid, key=key)
+    return max(valid, key=key)
+
+
+def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
+    """Return the ground among the candidates: the best-supported valid one, or None.
+
+    Supports within TIE_SUPPORT_STEP of each other are equal; ``ground.tie_break`` decides
+    between them.
+    """
+    best = best_candidate(found, ground)
+    if best is None or not ground.use_region:
+        return best
     if best.region_support >= ground.min_region_support:
         return best
     # without evidence in the region (textureless floor) the ground continues the prior

@@ -24,8 +24,10 @@ from vpcli.core.flow import FlowEstimator, GroundPrediction, make_flow
 from vpcli.core.ground import (
     Candidate,
     Samples,
+    best_candidate,
     candidates,
     choose,
+    needs_parallax,
     nominal_camera,
     region_mask,
 )
@@ -294,25 +296,30 @@ class Pipeline:
         ):
             start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
             predicted = GroundPrediction(self._prior, start, full)
-        seen_b = b if predicted is None else predicted.warp(b)
-        flow = self._flow(a, seen_b)
-        check = self._flow_check(a, seen_b, flow)
-        step = p.plane.fit_step_px
-        xs, ys = grid_points((h, w), step_px=step)
-        sub = grid_flow(flow, step_px=step)
-        if predicted is not None:  # on the grid only: finish composes the whole flow
-            sub = predicted.compose(sub, xs, ys)
-        src, dst = grid_correspondences(sub, xs, ys)
-        moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
-        threshold = p.plane.ransac_threshold_ratio * (
-            tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
-        )
+        flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
         chosen: Candidate | None = None
         rival_from = None
         if p.ground.select == "largest":
             fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         else:
-            chosen, samples = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
+            state = (self._prior, self._misses, self._horizons, self._lines)
+            chosen, samples, guess = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
+            if (
+                chosen is None
+                and predicted is None
+                and guess is not None
+                and p.flow.prewarp
+                and p.flow.remeasure
+            ):
+                # measured again, the second frame prewarped by the best (not good enough) guess
+                self._prior, self._misses, self._horizons, self._lines = state
+                start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
+                predicted = GroundPrediction(guess.fit.matrix, start, full)
+                flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
+                # a flow warped by a guess is drawn to it: a ground needs parallax here too
+                chosen, samples, _ = self._choose_ground(
+                    src, dst, check, (h, w), tol_px, threshold, parallax_needed=True
+                )
             fit = chosen.fit if chosen is not None else None
             if chosen is not None and p.ground.rival:
                 rival_from = (samples, chosen, threshold)
@@ -336,6 +343,28 @@ class Pipeline:
             border_rows=self._border_rows(cut),
             rival_from=rival_from,
         )
+
+    def _measure(
+        self, a: ImageU8, b: ImageU8, predicted: GroundPrediction | None, tol_px: float
+    ) -> tuple[FloatArray, FlowCheck | None, FloatArray, FloatArray, float]:
+        """Return the flow from a to b (prewarped by ``predicted``), its check, the grid's
+        correspondences (the whole motion) and the robust fits' threshold."""
+        p = self.params
+        h, w = a.shape
+        seen_b = b if predicted is None else predicted.warp(b)
+        flow = self._flow(a, seen_b)
+        check = self._flow_check(a, seen_b, flow)
+        step = p.plane.fit_step_px
+        xs, ys = grid_points((h, w), step_px=step)
+        sub = grid_flow(flow, step_px=step)
+        if predicted is not None:  # on the grid only: finish composes the whole flow
+            sub = predicted.compose(sub, xs, ys)
+        src, dst = grid_correspondences(sub, xs, ys)
+        moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
+        threshold = p.plane.ransac_threshold_ratio * (
+            tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
+        )
+        return flow, check, src, dst, threshold
 
     def finish(self, start: PairStart, plane_hook: PlaneHook | None = None) -> FrameResult:
         """Run the rest of the method on a begun pair: dominant plane, potential, command.
@@ -527,10 +556,15 @@ class Pipeline:
         shape: tuple[int, int],
         tol_px: float,
         threshold_px: float,
-    ) -> tuple[Candidate | None, Samples]:
+        *,
+        parallax_needed: bool = False,
+    ) -> tuple[Candidate | None, Samples, Candidate | None]:
         """Fit the candidates, choose the ground and update the prior of the next frame.
 
-        Returns the ground (None when there is none) and the samples it was chosen on.
+        Returns the ground (None when there is none), the samples it was chosen on and the
+        best candidate even when it is not good enough (None: no valid candidate).
+        ``parallax_needed``: a candidate without translational parallax in the ground region is
+        not valid (as the region fallback's, ``ground.needs_parallax``).
         """
         p = self.params
         if check is None:
@@ -552,7 +586,10 @@ class Pipeline:
             prior=self._prior,
             has_intrinsics=known is not None,
         )
+        if parallax_needed:
+            found = [needs_parallax(c, p.plane, p.ground, tol_px) for c in found]
         chosen = choose(found, p.ground)
+        guess = best_candidate(found, p.ground)
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
             line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image
@@ -573,7 +610,7 @@ class Pipeline:
                 self._prior = None
                 self._horizons = []
                 self._lines = []
-        return chosen, samples
+        return chosen, samples, guess
 
     def _label_untrusted(
         self, plane: ImageU8, trusted: BoolArray, a: ImageU8, b: ImageU8, matrix: np.ndarray
