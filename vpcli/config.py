@@ -135,7 +135,9 @@ class FlowParams(_Section):
         "the flow is computed once more with the second image warped by the best valid "
         "candidate's motion, and the ground chosen on that flow. The flow of a large "
         "displacement is poor without a warp, and a rough guess of the motion is enough to "
-        "warp by. Costs one more flow on such pairs only. Only with `prewarp`.",
+        "warp by. The ground found so needs translational parallax in the ground region "
+        "(`min_parallax_px`): a flow warped by a guess is drawn towards it. Costs one more "
+        "flow on such pairs only. Only with `prewarp`.",
     )
 
 
