@@ -107,3 +107,17 @@ def test_a_turn_on_the_spot_stays_without_a_ground_when_measured_again() -> None
     off = statuses(False)
     assert [s for s, _ in off].count("no_plane") >= 3
     assert statuses(True) == off
+
+
+def test_a_guess_that_sends_pixels_far_or_to_infinity_is_not_warped_by() -> None:
+    from vpcli.core.flow import keeps_corners_near
+
+    shape = (120, 160)
+    shift = np.array([[1.0, 0.0, 10.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert keeps_corners_near(np.eye(3), shape, 1.0)
+    assert keeps_corners_near(shift, shape, 20.0)
+    assert not keeps_corners_near(shift, shape, 5.0)
+    # a vanishing line across the image (row 60): the rows below it go behind the camera
+    crossing = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0 / 60.0, 1.0]])
+    assert not keeps_corners_near(crossing, shape, 1e9)
+    assert not keeps_corners_near(np.full((3, 3), np.nan), shape, 1e9)

@@ -118,6 +118,23 @@ def make_flow(params: FlowParams) -> FlowEstimator:
     return GridLucasKanadeFlow(params)
 
 
+def keeps_corners_near(matrix: np.ndarray, shape: tuple[int, int], most_px: float) -> bool:
+    """Return whether a homography maps each image corner, in front, to within ``most_px``.
+
+    A motion whose vanishing line crosses the image sends pixels to infinity: no prediction
+    to warp by.
+    """
+    h, w = shape
+    corners = np.array(
+        [[0.0, 0.0, 1.0], [w - 1.0, 0.0, 1.0], [0.0, h - 1.0, 1.0], [w - 1.0, h - 1.0, 1.0]]
+    )
+    mapped = corners @ np.asarray(matrix, np.float64).T
+    if not np.all(np.isfinite(mapped)) or not np.all(mapped[:, 2] > 1e-6):
+        return False
+    moved = mapped[:, :2] / mapped[:, 2:3] - corners[:, :2]
+    return bool(np.all(np.hypot(moved[:, 0], moved[:, 1]) <= most_px))
+
+
 class GroundPrediction:
     """A map x -> x + s(x) (H x - x): the predicted ground motion H where it is large.
 

@@ -20,7 +20,7 @@ from vpcli.core.confidence import (
     texture_strength,
 )
 from vpcli.core.control import STOP, motion_command
-from vpcli.core.flow import FlowEstimator, GroundPrediction, make_flow
+from vpcli.core.flow import FlowEstimator, GroundPrediction, keeps_corners_near, make_flow
 from vpcli.core.ground import (
     Candidate,
     Samples,
@@ -62,6 +62,11 @@ BoolArray = npt.NDArray[np.bool_]
 
 MIN_TRUSTED_SHARE = 0.02
 """A pair whose flow is trusted at fewer than this share of its pixels has no usable flow."""
+
+GUESS_MOST_SHARE = 0.5
+"""A pair is measured again only with a guess that moves no image corner by more than this
+share of the width (and sends none to infinity): a poorly supported fit can be wild, and a
+flow warped by it follows it (``flow.remeasure``)."""
 
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
@@ -310,6 +315,7 @@ class Pipeline:
                 and guess is not None
                 and p.flow.prewarp
                 and p.flow.remeasure
+                and keeps_corners_near(guess.fit.matrix, (h, w), GUESS_MOST_SHARE * w)
             ):
                 # measured again, the second frame prewarped by the best (not good enough) guess
                 self._prior, self._misses, self._horizons, self._lines = state
