@@ -216,3 +216,15 @@ def test_gradient_points_from_obstacle_to_floor() -> None:
     assert abs(gy) < 1e-3
     flat = gradient_field(np.full((120, 160), 255, np.uint8), sigma_px=6.0)
     assert flat.mean() == (0.0, 0.0)
+
+
+def test_a_plane_pixel_without_a_finite_planar_flow_adds_nothing_to_the_attraction() -> None:
+    from vpcli.core.potential import mean_planar_flow_on_plane
+
+    plane = np.full((4, 5), 255, np.uint8)
+    ux = np.ones((4, 5), np.float32)
+    uy = np.full((4, 5), 2.0, np.float32)
+    assert mean_planar_flow_on_plane(plane, ux, uy) == (1.0, 2.0)
+    ux[1, 2], uy[3, 0] = np.inf, np.nan  # on the ground's vanishing line
+    mx, my = mean_planar_flow_on_plane(plane, ux, uy)
+    assert (mx, my) == (18 / 20, 36 / 20)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -63,12 +64,21 @@ def gradient_field(plane: ImageU8, *, sigma_px: float) -> GradientField:
 def mean_planar_flow_on_plane(
     plane: ImageU8, planar_x: FloatArray, planar_y: FloatArray
 ) -> tuple[float, float]:
-    """Return the sum of û over the plane pixels divided by the number of all pixels."""
+    """Return the sum of û over the plane pixels divided by the number of all pixels.
+
+    A plane pixel without a finite û (on the ground's vanishing line, which the labelling of
+    untrusted pixels can reach) adds nothing: one would make the force NaN.
+    """
     on = plane > 0
     n = plane.size
     if n == 0:
         return 0.0, 0.0
-    return float(planar_x[on].sum() / n), float(planar_y[on].sum() / n)
+    x, y = planar_x[on], planar_y[on]
+    sum_x, sum_y = float(x.sum()), float(y.sum())
+    if not (math.isfinite(sum_x) and math.isfinite(sum_y)):
+        finite = np.isfinite(x) & np.isfinite(y)
+        sum_x, sum_y = float(x[finite].sum()), float(y[finite].sum())
+    return sum_x / n, sum_y / n
 
 
 def control_force(
