@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
+from typing import Any
 
 import cv2
 import numpy as np
 
+from tests.test_benchmarks_quality import load_benchmark
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 
@@ -18,16 +17,9 @@ ON = PipelineParams().with_overrides({"flow.remeasure": True})
 OFF = PipelineParams().with_overrides({"flow.remeasure": False})
 
 
-def _quality() -> ModuleType:
-    """Load benchmarks/quality.py, whose scenes these are."""
-    spec = importlib.util.spec_from_file_location(
-        "quality_benchmark", ROOT / "benchmarks" / "quality.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["quality_benchmark"] = module
-    spec.loader.exec_module(module)
-    return module
+def _quality() -> Any:
+    """benchmarks/quality.py, whose scenes these are."""
+    return load_benchmark()
 
 
 def _run(
