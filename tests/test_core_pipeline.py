@@ -228,3 +228,18 @@ def test_a_plane_pixel_without_a_finite_planar_flow_adds_nothing_to_the_attracti
     ux[1, 2], uy[3, 0] = np.inf, np.nan  # on the ground's vanishing line
     mx, my = mean_planar_flow_on_plane(plane, ux, uy)
     assert (mx, my) == (18 / 20, 36 / 20)
+
+
+def test_a_flow_with_both_infinities_is_made_safe_without_a_warning() -> None:
+    import warnings
+
+    from vpcli.core.pipeline import _inf_where_not_finite
+
+    flow = np.zeros((3, 4, 2), np.float32)
+    flow[0, 1, 0], flow[2, 3, 1] = np.inf, -np.inf  # their sum is NaN
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        safe = _inf_where_not_finite(flow)
+    bad = np.zeros((3, 4), bool)
+    bad[0, 1] = bad[2, 3] = True
+    assert np.all(np.isposinf(safe[bad])) and np.all(safe[~bad] == 0.0)

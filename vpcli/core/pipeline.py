@@ -119,7 +119,9 @@ def to_gray(image: np.ndarray) -> ImageU8:
 
 def _inf_where_not_finite(flow: FloatArray) -> FloatArray:
     """Return the flow with +inf in both components of every pixel with a non-finite one."""
-    if math.isfinite(float(flow.sum())):  # a NaN or inf anywhere makes the sum non-finite
+    with np.errstate(invalid="ignore", over="ignore"):  # +inf and -inf sum to NaN
+        total = float(flow.sum())
+    if math.isfinite(total):  # a NaN or inf anywhere makes the sum non-finite
         return flow
     finite = np.isfinite(flow[..., 0]) & np.isfinite(flow[..., 1])
     if bool(finite.all()):  # the sum overflowed
