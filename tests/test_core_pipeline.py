@@ -227,7 +227,7 @@ def test_a_plane_pixel_without_a_finite_planar_flow_adds_nothing_to_the_attracti
     assert mean_planar_flow_on_plane(plane, ux, uy) == (1.0, 2.0)
     ux[1, 2], uy[3, 0] = np.inf, np.nan  # on the ground's vanishing line
     mx, my = mean_planar_flow_on_plane(plane, ux, uy)
-    assert (mx, my) == (18 / 20, 36 / 20)
+    assert (mx, my) == pytest.approx((18 / 20, 36 / 20), rel=1e-6)
 
 
 def test_a_flow_with_both_infinities_is_made_safe_without_a_warning() -> None:

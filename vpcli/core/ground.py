@@ -528,7 +528,11 @@ def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
     Supports within TIE_SUPPORT_STEP of each other are equal; ``ground.tie_break`` decides
     between them.
     """
-    best = best_candidate(found, ground)
+    return supported(best_candidate(found, ground), ground)
+
+
+def supported(best: Candidate | None, ground: GroundParams) -> Candidate | None:
+    """Return the best valid candidate when the ground region supports it enough, else None."""
     if best is None or not ground.use_region:
         return best
     if best.region_support >= ground.min_region_support:

@@ -26,10 +26,10 @@ from vpcli.core.ground import (
     Samples,
     best_candidate,
     candidates,
-    choose,
     needs_parallax,
     nominal_camera,
     region_mask,
+    supported,
 )
 from vpcli.core.plane import (
     clean_mask,
@@ -295,13 +295,13 @@ class Pipeline:
         scale = self._tolerance_scale(w)
         tol_px = p.plane.tolerance_px * scale
         predicted = None
+        start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
         if (
             p.flow.prewarp
             and p.ground.select != "largest"
             and self._prior is not None
             and self._misses == 0
         ):
-            start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
             predicted = GroundPrediction(self._prior, start, full)
         flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
         chosen: Candidate | None = None
@@ -321,7 +321,6 @@ class Pipeline:
             ):
                 # measured again, the second frame prewarped by the best (not good enough) guess
                 self._prior, self._misses, self._horizons, self._lines = state
-                start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
                 predicted = GroundPrediction(guess.fit.matrix, start, full)
                 flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
                 # a flow warped by a guess is drawn to it: a ground needs parallax here too
@@ -596,8 +595,8 @@ class Pipeline:
         )
         if parallax_needed:
             found = [needs_parallax(c, p.plane, p.ground, tol_px) for c in found]
-        chosen = choose(found, p.ground)
         guess = best_candidate(found, p.ground)
+        chosen = supported(guess, p.ground)
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
             line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image

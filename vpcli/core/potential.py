@@ -74,11 +74,11 @@ def mean_planar_flow_on_plane(
     if n == 0:
         return 0.0, 0.0
     x, y = planar_x[on], planar_y[on]
-    sum_x, sum_y = float(x.sum()), float(y.sum())
+    sum_x, sum_y = x.sum(), y.sum()
     if not (math.isfinite(sum_x) and math.isfinite(sum_y)):
         finite = np.isfinite(x) & np.isfinite(y)
-        sum_x, sum_y = float(x[finite].sum()), float(y[finite].sum())
-    return sum_x / n, sum_y / n
+        sum_x, sum_y = x[finite].sum(), y[finite].sum()
+    return float(sum_x / n), float(sum_y / n)
 
 
 def control_force(
