@@ -657,10 +657,11 @@ class FrameParams(_Section):
         flag="--scale",
     )
     min_width_px: int = param(
-        160,
+        240,
         "The processing scale is raised (never above 1) where a frame would be narrower.",
-        doc="Too few pixels to tell planes apart (a 256x96 robot camera is processed at "
-        "160x60, not 128x48).",
+        doc="Too few pixels to tell planes apart: a 320x240 camera is processed at 240x180 and "
+        "a 256x96 one at 240x90, not at 160x120 and 128x48 (160 until 2026-12-24; "
+        "docs/method.md, the processing width).",
         unit="px",
         low=0,
         high=100_000,

@@ -245,6 +245,19 @@ def horizon_row(matrix: F64, *, column_px: float, centre_row_px: float) -> float
     return float(min(roots, key=lambda y: abs(y - centre_row_px)))
 
 
+def horizon_above_region(matrix: F64, shape: tuple[int, int], region: tuple[float, ...]) -> bool:
+    """Return whether a motion's horizon (horizon_row, if it has one) lies above the region.
+
+    The floor seen in the ground region is below its own horizon: a motion whose horizon
+    crosses the region is no ground to predict the next pair by. Warped by it, the rows near
+    its vanishing line go to infinity, the flow there is untrusted at every sample, and with
+    no evidence in the region the prediction would continue itself (docs/method.md, step 1).
+    """
+    h, w = shape
+    row = horizon_row(matrix, column_px=(w - 1) / 2.0, centre_row_px=(h - 1) / 2.0)
+    return row is None or row < region[2] * h
+
+
 def region_mask(points: FloatArray, shape: tuple[int, int], region: tuple[float, ...]) -> BoolArray:
     """Return which points lie in the ground region (x0, x1, y0, y1 as image fractions)."""
     h, w = shape

@@ -33,6 +33,7 @@ SIM_OVERRIDES: dict[str, object] = {
     "plane.tolerance_px": 0.3,
     "plane.tolerance_rel": 0.05,
     "frames.scale": 0.5,
+    "frames.min_width_px": 160,
 }
 """The simulator's own pipeline defaults over the analyze defaults (see docs/simulate.md)."""
 
