@@ -88,7 +88,7 @@ def test_mcap_topics_and_plane_images(drive_video: Path, tmp_path: Path) -> None
     msg.ParseFromString(planes[0][2].data)
     assert msg.format == "png"
     image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
-    assert image.shape == (120, 160) and set(np.unique(image)) <= {0, 255}
+    assert image.shape == (180, 240) and set(np.unique(image)) <= {0, 255}
     assert planes[0][2].log_time == 100_000_000
 
 

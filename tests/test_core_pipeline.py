@@ -123,7 +123,7 @@ def test_same_input_gives_identical_results() -> None:
 def test_scale_and_roi_are_applied() -> None:
     a, b = forward_pair(obstacle=LEFT)
     params = PipelineParams().with_overrides(
-        {"frames.scale": 0.5, "frames.roi_px": (0, 40, 320, 200)}
+        {"frames.scale": 0.5, "frames.roi_px": (0, 40, 320, 200), "frames.min_width_px": 160}
     )
     result = run_pair(a, b, params)
     assert result.layers is not None

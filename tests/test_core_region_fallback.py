@@ -10,8 +10,10 @@ from vpcli.core import Pipeline, Status
 from vpcli.sim.maps import CameraParams, Pose
 from vpcli.sim.render import Renderer, camera_intrinsics
 
-ON = PipelineParams().with_overrides({"ground.region_fallback": True})
-OFF = PipelineParams().with_overrides({"ground.region_fallback": False})
+# processed at 160x120, where the grown candidates near the wall are compromises
+AT_160 = {"frames.min_width_px": 160}
+ON = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": True})
+OFF = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": False})
 
 
 def _renderer() -> Renderer:

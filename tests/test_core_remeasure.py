@@ -13,8 +13,10 @@ from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 
 ROOT = Path(__file__).resolve().parents[1]
-ON = PipelineParams().with_overrides({"flow.remeasure": True})
-OFF = PipelineParams().with_overrides({"flow.remeasure": False})
+# the 320x240 scenes processed at 160x120, where the first pairs find no ground unwarped
+AT_160 = {"frames.min_width_px": 160}
+ON = PipelineParams().with_overrides({**AT_160, "flow.remeasure": True})
+OFF = PipelineParams().with_overrides({**AT_160, "flow.remeasure": False})
 
 
 def _quality() -> Any:

@@ -16,7 +16,8 @@ from vpcli.core.rival import cede_to_rival, fit_rival
 from vpcli.sim.maps import Pose
 from vpcli.sim.render import Renderer
 
-PARAMS = PipelineParams()
+# processed at 160x120, where the wall near its foot passes the floor's tolerance test
+PARAMS = PipelineParams().with_overrides({"frames.min_width_px": 160})
 ON = PARAMS.with_overrides({"ground.rival": True})
 OFF = PARAMS.with_overrides({"ground.rival": False})
 

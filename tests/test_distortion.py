@@ -230,7 +230,7 @@ def test_pipeline_rectifies_and_keeps_the_pinhole_intrinsics() -> None:
     pipeline = Pipeline(PipelineParams(), intrinsics=intrinsics)
     assert pipeline.rectifier is not None
     assert pipeline.intrinsics is not None and not pipeline.intrinsics.has_distortion
-    assert pipeline.intrinsics.size == (160, 120)  # processed at scale 0.5
+    assert pipeline.intrinsics.size == (240, 180)  # 320x240 raised to the 240 px minimum width
     (image,), _ = render(wide_camera(), drive(1))
     prepared = pipeline.prepare(image)
     plain = Pipeline(PipelineParams(), intrinsics=intrinsics.undistorted()).prepare(image)
@@ -262,7 +262,7 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     assert summary["intrinsics"]["rectified"] is True
     record = json.loads(read_metadata(an / "analysis.mcap")["rectification_json"])
     rect = Rectifier.from_record(record)
-    assert rect.intrinsics.size == (160, 120)
+    assert rect.intrinsics.size == (240, 180)
 
     result = runner.invoke(app, ["evaluate", str(an), "--truth", str(sim / "masks"), "--json"])
     assert result.exit_code == 0, result.output

@@ -125,7 +125,7 @@ def test_images_share_the_plane_timestamps(drive_video: Path, tmp_path: Path) ->
         assert msg.format == "jpeg"
         assert msg.timestamp.seconds * 10**9 + msg.timestamp.nanos == m.log_time
         image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
-        assert image.shape == (60, 80)  # 320x240 input, processed at 160x120, then half
+        assert image.shape == (90, 120)  # 320x240 input, processed at 240x180, then half
     rows = read_csv(out / "analysis.csv")
     assert [int(r["timestamp_ns"]) for r in rows] == [m.log_time for m in images]
 
@@ -270,7 +270,7 @@ def test_mcap_ros2_support_decodes_every_message(ros2_run: Path) -> None:
             count[channel.topic] = count.get(channel.topic, 0) + 1
             if channel.topic == "/vp/dominant_plane":
                 assert decoded.encoding == "mono8" and decoded.step == decoded.width
-                planes.append(np.frombuffer(bytes(decoded.data), np.uint8).reshape(120, 160))
+                planes.append(np.frombuffer(bytes(decoded.data), np.uint8).reshape(180, 240))
     assert count == dict.fromkeys(ROS2_TOPICS, 11)
     from vpcli.readers import read_plane_images
 

@@ -30,6 +30,7 @@ from vpcli.sources import FrameSelection
 
 MAPS = Path(__file__).resolve().parents[1] / "sample_data" / "maps"
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "room" / "camera.mp4"
+PAPER = Path(__file__).resolve().parents[1] / "docs" / "paper.toml"
 runner = CliRunner()
 
 
@@ -236,11 +237,16 @@ def test_the_seed_changes_the_robust_fit_and_the_same_seed_repeats_it(
 
 
 def test_two_seeds_give_two_runs_and_one_seed_the_same_run(tmp_path: Path) -> None:
-    """With the default estimator (RANSAC), on the sample clip's first 8 frames."""
+    """With the default estimator (RANSAC), on the sample clip's first 8 frames.
+
+    With the paper's single robust fit (docs/paper.toml) the draws decide the plane; at the
+    defaults the sample's fits grow to the same least-squares motions whatever the draws.
+    """
 
     def run(name: str, seed: str) -> tuple[bytes, bytes]:
         out = tmp_path / name
         args = ["analyze", str(SAMPLE), "-o", str(out), "--no-rrd", "-q", "--max-frames", "8"]
+        args += ["--config", str(PAPER)]
         result = runner.invoke(app, [*args, "--seed", seed])
         assert result.exit_code == 0, result.output
         return (out / "analysis.csv").read_bytes(), (out / "analysis.mcap").read_bytes()

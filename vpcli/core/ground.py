@@ -245,19 +245,6 @@ def horizon_row(matrix: F64, *, column_px: float, centre_row_px: float) -> float
     return float(min(roots, key=lambda y: abs(y - centre_row_px)))
 
 
-def horizon_above_region(matrix: F64, shape: tuple[int, int], region: tuple[float, ...]) -> bool:
-    """Return whether a motion's horizon (horizon_row, if it has one) lies above the region.
-
-    The floor seen in the ground region is below its own horizon: a motion whose horizon
-    crosses the region is no ground to predict the next pair by. Warped by it, the rows near
-    its vanishing line go to infinity, the flow there is untrusted at every sample, and with
-    no evidence in the region the prediction would continue itself (docs/method.md, step 1).
-    """
-    h, w = shape
-    row = horizon_row(matrix, column_px=(w - 1) / 2.0, centre_row_px=(h - 1) / 2.0)
-    return row is None or row < region[2] * h
-
-
 def region_mask(points: FloatArray, shape: tuple[int, int], region: tuple[float, ...]) -> BoolArray:
     """Return which points lie in the ground region (x0, x1, y0, y1 as image fractions)."""
     h, w = shape
@@ -317,6 +304,15 @@ def _evaluate(
             below = samples.src[samples.region][:, 1] > row
             if float(np.mean(below)) < 0.1:
                 valid, reason = False, "ground region beyond its horizon"
+        if (
+            valid
+            and row is not None
+            and n_region < MIN_REGION_SAMPLES
+            and ground.region[2] * height <= row <= height
+        ):
+            # without evidence in the region, a horizon that crosses it: the floor seen there
+            # lies below its own horizon (OpenBot at every 2nd frame, docs/method.md step 3)
+            valid, reason = False, "horizon across the ground region, no evidence there"
     if valid and ground.normal and normal is not None:
         if has_intrinsics:
             tilt = math.degrees(math.acos(min(1.0, abs(float(normal[1])))))

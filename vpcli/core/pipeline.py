@@ -26,7 +26,6 @@ from vpcli.core.ground import (
     Samples,
     best_candidate,
     candidates,
-    horizon_above_region,
     needs_parallax,
     nominal_camera,
     region_mask,
@@ -302,7 +301,6 @@ class Pipeline:
             and p.ground.select != "largest"
             and self._prior is not None
             and self._misses == 0
-            and horizon_above_region(self._prior, (h, w), p.ground.region)
         ):
             predicted = GroundPrediction(self._prior, start, full)
         flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
