@@ -254,6 +254,8 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     an, pin = tmp_path / "an", tmp_path / "pinhole"
     camera = f"150,150,159.5,119.5,{K1}"
     args = ["analyze", str(sim / "camera.mp4"), "--camera", camera, "--layers", "--no-rrd"]
+    # at 160x120, where the bent border of the truth weighs enough to show in the score
+    args += ["--set", "frames.min_width_px=160"]
     result = runner.invoke(app, [*args, "-o", str(an)])
     assert result.exit_code == 0, result.output
     assert "plumb_bob distortion -0.08,0,0,0, rectified" in result.output
@@ -262,7 +264,7 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     assert summary["intrinsics"]["rectified"] is True
     record = json.loads(read_metadata(an / "analysis.mcap")["rectification_json"])
     rect = Rectifier.from_record(record)
-    assert rect.intrinsics.size == (240, 180)
+    assert rect.intrinsics.size == (160, 120)
 
     result = runner.invoke(app, ["evaluate", str(an), "--truth", str(sim / "masks"), "--json"])
     assert result.exit_code == 0, result.output
