@@ -311,7 +311,7 @@ def _evaluate(
             and ground.region[2] * height <= row <= height
         ):
             # without evidence in the region, a horizon that crosses it: the floor seen there
-            # lies below its own horizon (OpenBot at every 2nd frame, docs/method.md step 3)
+            # lies below its own horizon (OpenBot at every 2nd frame, docs/method.md step 1)
             valid, reason = False, "horizon across the ground region, no evidence there"
     if valid and ground.normal and normal is not None:
         if has_intrinsics:
