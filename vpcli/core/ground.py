@@ -12,7 +12,8 @@ are left) and the ground is chosen by evidence:
   candidate that agrees with it gets a bonus, and the prediction is a candidate itself;
 - **horizon of the homography**: the vertex of the candidate's vertical flow (horizon_row)
   estimates its horizon without intrinsics; a candidate whose whole ground region lies
-  beyond it is not the ground;
+  beyond it is not the ground, nor one without evidence in the region whose horizon
+  crosses it;
 - **normal**: from the decomposition of the homography (intrinsics given, or nominal ones)
   the ground's normal lies near the camera's down axis; with nominal intrinsics only its
   lateral part is checked (a facade beside the road is not ground), with given intrinsics
