@@ -16,6 +16,15 @@ def texture(height: int, width: int, *, seed: int = 0, blur_px: float = 1.5) -> 
     return cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
 
 
+def plane_motion(
+    k: npt.NDArray[np.float64], t: npt.NDArray[np.float64], n: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """Return the pixel homography K (I + t n^T) K^-1 of a plane (n scaled by 1 / its distance),
+    normalised so that its last entry is 1."""
+    m = k @ (np.eye(3) + np.outer(t, n)) @ np.linalg.inv(k)
+    return np.asarray(m / m[2, 2], np.float64)
+
+
 def homography_flow(
     matrix: npt.NDArray[np.float64], height: int, width: int
 ) -> npt.NDArray[np.float32]:

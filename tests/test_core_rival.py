@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from tests.synthetic import wall_env
+from tests.synthetic import plane_motion, wall_env
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 from vpcli.core.ground import Candidate, Samples, choose, horizon_row, planar_residual
@@ -82,8 +82,7 @@ def _floor_homography(step: float, pitch_deg: float = 0.0) -> np.ndarray:
     p = math.radians(pitch_deg)
     n = np.array([0.0, math.cos(p), math.sin(p)])  # the floor's normal in the camera frame
     t = -step * np.array([0.0, -math.sin(p), math.cos(p)])  # the scene moves towards it
-    h = k @ (np.eye(3) + np.outer(t, n)) @ np.linalg.inv(k)
-    return np.asarray(h / h[2, 2])
+    return plane_motion(k, t, n)
 
 
 def _wall_homography(step: float, distance: float) -> np.ndarray:
@@ -91,8 +90,7 @@ def _wall_homography(step: float, distance: float) -> np.ndarray:
     k = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])
     n = np.array([0.0, 0.0, 1.0]) / distance
     t = np.array([0.0, 0.0, -step])
-    h = k @ (np.eye(3) + np.outer(t, n)) @ np.linalg.inv(k)
-    return np.asarray(h / h[2, 2])
+    return plane_motion(k, t, n)
 
 
 def _ground(matrix: np.ndarray, samples: Samples, *, horizon: bool = True) -> Candidate:

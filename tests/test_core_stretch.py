@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from tests.synthetic import plane_motion
 from vpcli.config import PipelineParams
 from vpcli.core.ground import Samples, _apply, candidates, horizon_row, nominal_camera, region_mask
 
@@ -21,8 +22,7 @@ def floor_motion(horizon_px: float, step_m: float = 0.05, height_m: float = 0.1)
     pitch = math.atan((horizon_px - cy) / f)
     normal = np.array([0.0, math.cos(pitch), -math.sin(pitch)])
     ahead = np.array([0.0, math.sin(pitch), math.cos(pitch)])
-    m = k @ (np.eye(3) + np.outer(step_m * ahead, normal) / height_m) @ np.linalg.inv(k)
-    return np.asarray(m / m[2, 2], np.float64)
+    return plane_motion(k, step_m * ahead, normal / height_m)
 
 
 def _prior_candidate(prior: np.ndarray, trusted_in_region: int):  # type: ignore[no-untyped-def]
