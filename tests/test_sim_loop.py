@@ -320,15 +320,27 @@ def test_without_a_command_the_robot_rotates_by_default() -> None:
     )
 
 
-def test_the_rotate_fallback_probes_forward_every_few_steps() -> None:
+def test_the_rotate_fallback_probes_forward_and_back_every_few_steps() -> None:
     # a turn on the spot has no parallax, so no ground: every fifth step without a command
-    # also creeps forward by a tenth of Tm
+    # also creeps by a tenth of Tm, forward and back by turns (also without allow_reverse)
     env = sky_only()
     params = sim_pipeline_params()
     tm = params.control.max_translation_m
-    recs = run_records(env, SimParams(steps=12), params, rng=np.random.default_rng(0))
+    recs = run_records(env, SimParams(steps=17), params, rng=np.random.default_rng(0))
     assert all(r.status in ("no_plane", "no_motion") for r in recs[1:])
-    probes = [r.step for r in recs[1:] if r.translation_m > 0]
+    probes = [(r.step, r.translation_m > 0) for r in recs[1:] if r.translation_m != 0]
+    assert probes == [(5, True), (10, False), (15, True)]
+    executed = [abs(r.translation_m) for r in recs if r.step in (5, 10, 15)]
+    assert executed == pytest.approx([0.1 * tm] * 3, rel=SimParams().motion_error + 1e-9)
+
+
+def test_without_probe_back_every_probe_creeps_forward() -> None:
+    env = sky_only()
+    params = sim_pipeline_params()
+    tm = params.control.max_translation_m
+    sim = SimParams(steps=12, motion_error=0.0, fallback_probe_back=False)
+    recs = run_records(env, sim, params, rng=np.random.default_rng(0))
+    probes = [r.step for r in recs[1:] if r.translation_m != 0]
     assert probes == [5, 10]
     assert all(r.translation_m == pytest.approx(0.1 * tm) for r in recs if r.step in probes)
 
@@ -403,8 +415,9 @@ def test_turning_on_the_spot_probes_forward_every_fifth_step() -> None:
     statuses = [Status.OK, Status.NO_PLANE] * 5
     steps = [policy.step(s, law(2.5)) for s in statuses]
     creep = SimParams().fallback_creep * tm
-    assert [s.translation_m for s in steps] == [0.0, 0.0, 0.0, 0.0, creep] * 2
+    assert [s.translation_m for s in steps] == [0.0, 0.0, 0.0, 0.0, creep] + [0.0] * 4 + [-creep]
     assert policy.step(Status.OK, law(0.0)).translation_m == pytest.approx(tm)  # drives
+    # a new run on the spot probes forward first
     assert [policy.step(Status.NO_PLANE, law(0.0)).translation_m for _ in range(5)][-1] == creep
 
 
@@ -476,7 +489,8 @@ def test_a_long_turn_on_the_spot_ends() -> None:
     policy = started()
     side = math.radians(77.0)
     early = [policy.step(Status.OK, law(side)) for _ in range(19)]
-    assert all(s.translation_m in (0.0, SimParams().fallback_creep * tm) for s in early)
+    creep = SimParams().fallback_creep * tm
+    assert all(s.translation_m in (0.0, creep, -creep) for s in early)
     assert max(s.translation_m for s in early) > 0  # the probes
     policy.step(Status.NO_PLANE, law(0.0))  # the 20th step on the spot
     later = policy.step(Status.OK, law(side))

@@ -1025,6 +1025,14 @@ class SimParams:
         low=1,
         high=1_000_000,
     )
+    fallback_probe_back: bool = param(
+        True,
+        "Every second probe of a run of steps on the spot moves back by the creep, not forward.",
+        doc="The probes then move the robot forward and back by turns, and a long turn on the "
+        "spot does not creep into the obstacle it turns away from (it did: 4-6 mm a probe, "
+        "0.225 m to 0.200 m clearance in 40 steps, docs/simulate.md). Off: every probe "
+        "creeps forward. Runs even without `allow_reverse`.",
+    )
     keep_spot_turn: bool = param(
         True,
         "A turn on the spot (control.spot_turn_deg) that follows one keeps its direction.",

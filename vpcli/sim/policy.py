@@ -2,7 +2,7 @@
 
 Beside the control law (``vpcli.core.control``) the robot keeps what one frame cannot:
 the last command (for the fallback), how many steps in a row it has turned on the spot
-(for the forward probes), whether its last step was such a turn (a spot turn keeps its
+(for the probes, forward and back), whether its last step was such a turn (a spot turn keeps its
 direction) and a running reference of the force's size (``control.force_speed_gain``);
 ``refuse`` turns away instead of a step the side memory (``vpcli.sim.memory``) refuses.
 See docs/simulate.md, "The loop".
@@ -39,6 +39,7 @@ class RobotPolicy:
         self.spot_steps = 0  # steps in a row turning on the spot (no command, or the law's)
         self.turning = False  # the last step turned on the spot
         self.released = False  # turned on the spot long enough: only a force behind turns
+        self.probing_back = False  # this step is a probe back (runs even without allow_reverse)
 
     def start(self) -> Step:
         """Return the first step, before the pipeline has a pair."""
@@ -52,7 +53,7 @@ class RobotPolicy:
         if self.sim.fallback == "keep":
             return self._done(self.last, turning=False)
         # rotate: turn on the spot in the direction of the last turn; every few steps a
-        # probe creeps forward, since a pure rotation shows no ground (no parallax)
+        # probe creeps (forward, then back), since a pure rotation shows no ground (no parallax)
         rm = math.copysign(self.control.max_rotation_rad, self.last.rotation_rad or 1.0)
         return self._done(Step(self._probe(0.0), rm, self.last.theta_rad), turning=True)
 
@@ -88,17 +89,27 @@ class RobotPolicy:
         )
 
     def _probe(self, translation_m: float) -> float:
-        """Count a step on the spot; return the creep of a probe step, else ``translation_m``."""
+        """Count a step on the spot; return the creep of a probe step, else ``translation_m``.
+
+        With ``sim.fallback_probe_back`` every second probe of a run on the spot moves back
+        by the same creep, so a long turn does not creep into what it turns away from.
+        """
         self.spot_steps += 1
         if self.spot_steps >= self.sim.spot_turn_steps:
             self.released = True
-        if self.spot_steps % self.sim.fallback_probe_every == 0:
-            return self.sim.fallback_creep * self.control.max_translation_m
+        every = self.sim.fallback_probe_every
+        if self.spot_steps % every == 0:
+            creep = self.sim.fallback_creep * self.control.max_translation_m
+            if self.sim.fallback_probe_back and (self.spot_steps // every) % 2 == 0:
+                self.probing_back = True
+                return -creep
+            return creep
         return translation_m
 
     def _done(self, step: Step, *, turning: bool) -> Step:
-        """Clip a reverse (unless allowed), remember the step and return it."""
-        if not self.sim.allow_reverse and step.translation_m < 0:
+        """Clip a reverse (unless allowed, or a probe back), remember the step and return it."""
+        back, self.probing_back = self.probing_back, False
+        if not (self.sim.allow_reverse or back) and step.translation_m < 0:
             step = Step(0.0, step.rotation_rad, step.theta_rad)
         self.last, self.turning = step, turning
         return step
