@@ -10,8 +10,10 @@ from vpcli.core import Pipeline, Status
 from vpcli.sim.maps import CameraParams, Pose
 from vpcli.sim.render import Renderer, camera_intrinsics
 
-# processed at 160x120, where the grown candidates near the wall are compromises
-AT_160 = {"frames.min_width_px": 160}
+# processed at 160x120 and grown onto every sample (not ground.rival_first), where the
+# grown candidates near the wall are compromises; with rival_first the floor is held one
+# pair longer, to where the region's own fit is no longer the floor (IoU 0.44)
+AT_160 = {"frames.min_width_px": 160, "ground.rival_first": False}
 ON = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": True})
 OFF = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": False})
 

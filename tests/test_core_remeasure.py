@@ -84,7 +84,12 @@ def test_a_turn_on_the_spot_stays_without_a_ground_when_measured_again() -> None
     env = load_map(ROOT / "sample_data" / "maps" / "pillar_corridor.png")
 
     def statuses(remeasure: bool) -> list[tuple[str, float]]:
-        params = sim_pipeline_params().with_overrides({"flow.remeasure": remeasure})
+        # without ground.rival_first the robot turns on the spot from the first pair here;
+        # with it, it drives 9 cm nearer first, and the pure turns' pairs from there on are
+        # called plane, the whole view (also without it from 5.2 m: docs/simulate.md)
+        params = sim_pipeline_params().with_overrides(
+            {"flow.remeasure": remeasure, "ground.rival_first": False}
+        )
         steps = run(
             env,
             SimParams(steps=6),

@@ -221,3 +221,84 @@ def test_at_twice_the_reference_width_the_rival_takes_the_same_patch() -> None:
     )
     assert big.shape == (240, 320)
     assert np.array_equal(big, twice(once))
+
+
+def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import vpcli.core.rival as rival_module
+
+    calls = []
+    real = rival_module.fit_planar_motion
+
+    def counted(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rival_module, "fit_planar_motion", counted)
+    floor, wall = _floor_homography(0.2), _wall_homography(0.2, 6.0)
+    samples = _homography_samples(floor, wall)
+    fits = rival_module.RivalFits(
+        samples,
+        plane=PARAMS.plane,
+        threshold_px=0.3,
+        tolerance_scale=1.0,
+        shape=(120, 160),
+        region_top=0.65,
+    )
+    first = fits.against(_ground(floor, samples))
+    again = fits.against(_ground(floor, samples, horizon=False))
+    assert first is not None and again is not None and np.array_equal(first, again)
+    assert len(calls) == 1  # the wall's fit, judged against two grounds
+    # the samples the ground may grow onto: not the wall's, which the rival explains
+    within = fits.apart_from(_ground(floor, samples), PARAMS.ground)
+    assert within is not None
+    upper = samples.src[:, 1] < 60
+    assert within[~upper].all()
+    # the wall's rows near the split move almost like the floor: neither is clearly better
+    assert within[upper].mean() < 0.3
+    # the view above the region is floor too: there is no rival, every sample may be grown on
+    only_floor = _homography_samples(floor, floor)
+    same = rival_module.RivalFits(
+        only_floor,
+        plane=PARAMS.plane,
+        threshold_px=0.3,
+        tolerance_scale=1.0,
+        shape=(120, 160),
+        region_top=0.65,
+    )
+    assert same.apart_from(_ground(floor, only_floor), PARAMS.ground) is None
+
+
+def test_driving_at_a_wall_the_floor_does_not_grow_onto_it() -> None:
+    # ground.rival_first: the region's fit, grown onto every sample it explains, takes the
+    # wall's foot, then the wall, and becomes a compromise of both planes that calls the
+    # whole view plane; grown only where the rival does not explain the flow better, it
+    # stays the floor's, and the rival takes the wall
+    from tests.test_core_region_fallback import _approach
+
+    renderer = Renderer(wall_env(3.0))
+    poses = _approach(2.0, 0.35, 40)
+
+    def ious(rival_first: bool) -> list[tuple[float, float]]:
+        params = PipelineParams().with_overrides({"ground.rival_first": rival_first})
+        pipeline = Pipeline(params, layers=True)
+        out = []
+        for k, pose in enumerate(poses):
+            frame = renderer.render(pose)
+            r = pipeline.step(frame.image, frame_index=k, timestamp_ns=k * 100_000_000)
+            if r is None:
+                continue
+            assert r.layers is not None
+            plane = r.layers.dominant_plane > 0
+            h, w = plane.shape
+            truth = cv2.resize(frame.floor_mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+            iou = float((plane & truth).sum()) / max(1, int((plane | truth).sum()))
+            out.append((float(truth.mean()), iou))
+        return out
+
+    on, off = ious(True), ious(False)
+    late = [k for k, (floor, _) in enumerate(on) if 0.26 < floor < 0.36]
+    assert len(late) >= 3
+    # the floor covers 27-35 % of the view: held with it, lost to the compromise without
+    assert all(on[k][1] > 0.85 for k in late)
+    assert min(off[k][1] for k in late) < 0.4
+    assert np.mean([iou for _, iou in on]) > np.mean([iou for _, iou in off]) + 0.04

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -78,17 +79,19 @@ def test_first_commands_turn_away_from_the_obstacle(side: str, sign: float) -> N
     env = corridor(side)
     recs = run_records(env, SimParams(steps=9), sim_pipeline_params(), rng=np.random.default_rng(0))
     ok = [r for r in recs if r.status == "ok"]
-    # (a pair of a pure turn on the spot may have no ground: nothing in it has parallax)
-    assert len(ok) >= 7
+    # every pair after a step that translated has a ground (a pair of a pure turn on the
+    # spot may have none: nothing in it has parallax)
+    moved = [r for before, r in itertools.pairwise(recs) if before.translation_m > 0]
+    assert len(moved) >= 4 and all(r.status == "ok" for r in moved)
     # obstacle on the left: R < 0 (a right turn, REP 103); on the right: R > 0. The first
     # command already turns away. After a turn on the spot the columns that enter the
     # image on the side turned to have no source in the previous frame and are obstacle
     # for a pair or two (docs/simulate.md), which may swing the robot back briefly; from
-    # the fifth command on it turns away steadily.
+    # the fifth step on it turns away steadily (the law's commands and the fallback's)
     rm = sim_pipeline_params().control.max_rotation_rad
     assert sign * ok[0].rotation_rad > 0.2 * rm
-    assert all(sign * r.rotation_rad > 0.2 * rm for r in ok[4:])
-    assert sum(r.rotation_rad for r in ok) * sign > 2 * rm
+    assert all(sign * r.rotation_rad > 0.2 * rm for r in recs[5:])
+    assert sum(r.rotation_rad for r in recs[1:]) * sign > 2 * rm
 
 
 def test_errors_are_reproducible_with_a_seed() -> None:

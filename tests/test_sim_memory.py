@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -251,3 +252,37 @@ def test_the_rows_beyond_the_horizon_cut_show_no_feet_and_no_free_floor() -> Non
     memory.remember(far)
     memory.observe(np.full((120, 160), 255, np.uint8), cut_rows=70)
     assert len(memory.points) == 1  # not seen: kept
+
+
+def test_a_pair_after_a_turn_on_the_spot_does_not_clear_the_memory() -> None:
+    # 0.45 m before the pillar the robot turns on the spot from the first pair; the pairs
+    # of the pure turns have no parallax, and some are still called plane in the whole view
+    # (every planar motion explains a turn): learnt from, they forgot the pillar
+    from pathlib import Path
+
+    from vpcli.sim.loop import SimParams, run, sim_pipeline_params
+    from vpcli.sim.maps import load_map
+
+    root = Path(__file__).resolve().parents[1]
+    env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
+
+    def remembered(after_spot_turns: bool) -> list[tuple[float, int]]:
+        """Return (T of the step before the pair, points remembered) per pair."""
+        sim = SimParams(steps=6, memory_after_spot_turns=after_spot_turns)
+        start = Pose(5.3, 1.775, 0.0)
+        rng = np.random.default_rng(0)
+        steps = list(run(env, sim, sim_pipeline_params(), rng=rng, start=start))
+        out = []
+        for before, s in itertools.pairwise(steps):
+            assert s.remembered_m is not None
+            out.append((before.record.translation_m, len(s.remembered_m)))
+        return out
+
+    kept, learnt = remembered(False), remembered(True)
+    # the first step drives (the start step), the next four turn on the spot
+    assert [t == 0.0 for t, _ in kept] == [False, True, True, True, True]
+    assert [t for t, _ in learnt] == [t for t, _ in kept]
+    seen = kept[0][1]
+    assert seen > 20 and learnt[0][1] == seen  # the pillar's feet, seen at the first pair
+    assert [n for _, n in kept] == [seen] * 5
+    assert min(n for _, n in learnt[1:]) == 0

@@ -347,6 +347,17 @@ class GroundParams(_Section):
         "the ground's, by `rival_margin_px`, in patches of at least `rival_min_area`, are "
         "not ground. A wall near the floor moves like the floor within the tolerance.",
     )
+    rival_first: bool = param(
+        True,
+        "With `rival`: the region's and the prior's candidates grow only onto the samples "
+        "the rival does not explain clearly better.",
+        doc="The rival is fitted before the candidates grow (the same fits serve the plane "
+        "test), against the region's own fit; a sample goes to it where its residual is "
+        "under `rival_ratio` times the fit's and smaller by `rival_margin_px`. Driving at a "
+        "wall, the floor's fit grown onto the wall's foot (which moves like the floor within "
+        "the tolerance) became a compromise of both planes that explained the whole view, "
+        "and no rival was left (docs/method.md).",
+    )
     region_fallback: bool = param(
         False,
         "When no candidate is valid, try the region's own fit, not grown onto the view.",
@@ -1060,6 +1071,14 @@ class SimParams:
         "plane image), moves the points by its own commands, and turns away on the spot "
         "instead of a step that would bring its disc within `memory_margin_m` of one "
         "(`vpcli/sim/memory.py`, docs/simulate.md).",
+    )
+    memory_after_spot_turns: bool = param(
+        False,
+        "With `memory`, also learn from the pair after a step that did not translate.",
+        doc="A pair after a turn on the spot has no parallax: any planar motion explains the "
+        "whole view, and a pair that was still called plane there showed the whole view free "
+        "and forgot the pillar beside the robot (docs/simulate.md). Off: the memory keeps "
+        "what it knew over such pairs (the robot's own command tells it had T = 0).",
     )
     memory_margin_m: float = param(
         0.08,

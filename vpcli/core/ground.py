@@ -390,8 +390,13 @@ def candidates(
     camera: F64,
     prior: F64 | None,
     has_intrinsics: bool,
+    apart: Callable[[Candidate], BoolArray | None] | None = None,
 ) -> list[Candidate]:
-    """Fit the candidates: from the ground region, from the prior, and one after another."""
+    """Fit the candidates: from the ground region, from the prior, and one after another.
+
+    ``apart`` (``ground.rival_first``): given the region's own fit, the trusted samples the
+    region's and the prior's candidates may grow onto (None: every trusted sample).
+    """
     out: list[Candidate] = []
     common = {
         "plane": plane,
@@ -442,6 +447,7 @@ def candidates(
 
     trusted = samples.trusted
     region_fit: F64 | None = None
+    within: BoolArray | None = None
     if ground.use_region:
         sel = trusted & samples.region
         if int(sel.sum()) >= 8:
@@ -450,9 +456,13 @@ def candidates(
             )
             if fit is not None:
                 region_fit = fit.matrix
-                out.append(evaluate(grow(fit.matrix), "region"))
+                if apart is not None:
+                    # a wall ahead near its foot moves like the floor within the tolerance:
+                    # grown onto it, the floor's fit becomes a compromise of the two planes
+                    within = apart(_evaluate(fit.matrix, "region", samples, **common))  # type: ignore[arg-type]
+                out.append(evaluate(grow(fit.matrix, within), "region"))
     if prior is not None and ground.continuity:
-        out.append(evaluate(grow(prior), "prior"))
+        out.append(evaluate(grow(prior, within), "prior"))
     if any(c.valid and c.agrees_with_prior and c.region_support >= SETTLED_SUPPORT for c in out):
         return out  # the ground continues, well supported: the sequential fits are skipped
     out += _sequential(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,7 +53,7 @@ from vpcli.core.records import (
 )
 from vpcli.core.rectify import Rectifier
 from vpcli.core.refine import fill_unseen, to_forward
-from vpcli.core.rival import cede_to_rival, fit_rival
+from vpcli.core.rival import RivalFits, cede_to_rival
 from vpcli.errors import UsageError
 
 MIN_PROCESSED_PX = 16
@@ -99,7 +100,7 @@ class PairStart:
     """Rows beyond the ground's horizon, not plane."""
     border_rows: int
     """Rows the repulsive field treats as border (``Pipeline._border_rows``)."""
-    rival_from: tuple[Samples, Candidate, float] | None = None
+    rival_from: tuple[RivalFits, Candidate] | None = None
     """What ``finish`` fits the ground's rival on (core/rival.py): the samples, the chosen
     ground and the robust fit's threshold; None without a rival to look for. The next
     frame's ground does not depend on the rival, so it is fitted in ``finish``."""
@@ -310,7 +311,7 @@ class Pipeline:
             fit = fit_planar_motion(src, dst, p.plane, threshold_px=threshold)
         else:
             state = (self._prior, self._misses, self._horizons, self._lines)
-            chosen, samples, guess = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
+            chosen, rivals, guess = self._choose_ground(src, dst, check, (h, w), tol_px, threshold)
             if (
                 chosen is None
                 and predicted is None
@@ -324,12 +325,12 @@ class Pipeline:
                 predicted = GroundPrediction(guess.fit.matrix, start, full)
                 flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
                 # a flow warped by a guess is drawn to it: a ground needs parallax here too
-                chosen, samples, _ = self._choose_ground(
+                chosen, rivals, _ = self._choose_ground(
                     src, dst, check, (h, w), tol_px, threshold, parallax_needed=True
                 )
             fit = chosen.fit if chosen is not None else None
-            if chosen is not None and p.ground.rival:
-                rival_from = (samples, chosen, threshold)
+            if chosen is not None and rivals is not None:
+                rival_from = (rivals, chosen)
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
             # applied after fill_unseen: rows beyond the ground's horizon leave the image too
@@ -427,16 +428,8 @@ class Pipeline:
             )
         rival = None
         if start.rival_from is not None:
-            samples, chosen, threshold_px = start.rival_from
-            rival = fit_rival(
-                samples,
-                chosen,
-                plane=p.plane,
-                threshold_px=threshold_px,
-                tolerance_scale=self._tolerance_scale(w),
-                shape=(h, w),
-                region_top=p.ground.region[2],
-            )
+            rivals, chosen = start.rival_from
+            rival = rivals.against(chosen)
         if rival is not None:
             plane = cede_to_rival(
                 plane,
@@ -565,11 +558,12 @@ class Pipeline:
         threshold_px: float,
         *,
         parallax_needed: bool = False,
-    ) -> tuple[Candidate | None, Samples, Candidate | None]:
+    ) -> tuple[Candidate | None, RivalFits | None, Candidate | None]:
         """Fit the candidates, choose the ground and update the prior of the next frame.
 
-        Returns the ground (None when there is none), the samples it was chosen on and the
-        best candidate even when it is not good enough (None: no valid candidate).
+        Returns the ground (None when there is none), the fits above the ground region on
+        the samples it was chosen on (None: ``ground.rival`` is off) and the best candidate
+        even when it is not good enough (None: no valid candidate).
         ``parallax_needed``: a candidate without translational parallax in the ground region is
         not valid (as the region fallback's, ``ground.needs_parallax``).
         """
@@ -583,6 +577,16 @@ class Pipeline:
         samples = Samples(src, dst, trusted, region_mask(src, shape, p.ground.region))
         known = self._camera_matrix(shape)
         camera = nominal_camera(shape) if known is None else known
+        rivals = None
+        if p.ground.rival:
+            rivals = RivalFits(
+                samples,
+                plane=p.plane,
+                threshold_px=threshold_px,
+                tolerance_scale=self._tolerance_scale(shape[1]),
+                shape=shape,
+                region_top=p.ground.region[2],
+            )
         found = candidates(
             samples,
             plane=p.plane,
@@ -592,6 +596,11 @@ class Pipeline:
             camera=camera,
             prior=self._prior,
             has_intrinsics=known is not None,
+            apart=(
+                functools.partial(rivals.apart_from, ground=p.ground)
+                if rivals is not None and p.ground.rival_first
+                else None
+            ),
         )
         if parallax_needed:
             found = [needs_parallax(c, p.plane, p.ground, tol_px) for c in found]
@@ -617,7 +626,7 @@ class Pipeline:
                 self._prior = None
                 self._horizons = []
                 self._lines = []
-        return chosen, samples, guess
+        return chosen, rivals, guess
 
     def _label_untrusted(
         self, plane: ImageU8, trusted: BoolArray, a: ImageU8, b: ImageU8, matrix: np.ndarray

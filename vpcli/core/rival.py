@@ -58,6 +58,100 @@ with 92 %. On the clips and rendered scenes no measure moved by more than 0.002 
 500, at about 0.5 ms a frame less."""
 
 
+class RivalFits:
+    """The robust fits above the ground region, made once a pair and judged against a ground.
+
+    The fits do not depend on the ground (the second is made on what the first left); only
+    whether one of them is a rival does, so the ground's growth (before the ground is
+    chosen) and the plane test (after) share them.
+    """
+
+    def __init__(
+        self,
+        samples: Samples,
+        *,
+        plane: PlaneParams,
+        threshold_px: float,
+        tolerance_scale: float,
+        shape: tuple[int, int],
+        region_top: float,
+    ) -> None:
+        """Keep what the fits need; ``region_top`` is the top of the ground region (a share)."""
+        self.samples = samples
+        self.threshold_px = threshold_px
+        self.tolerance_scale = tolerance_scale
+        self.shape = shape
+        self._drawing = dataclasses.replace(
+            plane, ransac_iterations=min(plane.ransac_iterations, RANSAC_ITERATIONS)
+        )
+        self._left = samples.trusted & (samples.src[:, 1] < region_top * shape[0])
+        self._fits: list[F64] = []
+        self._done = False
+
+    def _fit(self, k: int) -> F64 | None:
+        """Return the k-th fit above the region, made when first asked for (None: no more)."""
+        while len(self._fits) <= k and not self._done:
+            left = self._left
+            if int(left.sum()) < 8:
+                self._done = True
+                break
+            chosen = np.flatnonzero(left)
+            if len(chosen) > MAX_SAMPLES:  # evenly: the robust fit's cost grows with them
+                chosen = chosen[:: math.ceil(len(chosen) / MAX_SAMPLES)]
+            src, dst = self.samples.src, self.samples.dst
+            fit = fit_planar_motion(
+                src[chosen], dst[chosen], self._drawing, threshold_px=self.threshold_px
+            )
+            if fit is None:
+                self._done = True
+                break
+            self._fits.append(fit.matrix)
+            res, _ = planar_residual(fit.matrix, src, dst)
+            self._left = left & ~(res < self.threshold_px)
+        return self._fits[k] if k < len(self._fits) else None
+
+    def against(self, ground_fit: Candidate) -> F64 | None:
+        """Return the rival to this ground, or None when the view above the region holds none.
+
+        A fit that explains the region nearly as well as the ground, or that shares the
+        ground's horizon, is the ground again.
+        """
+        samples = self.samples
+        region = samples.trusted & samples.region
+        if int(region.sum()) < 8:
+            return None
+        least = DISTINCT_FACTOR * ground_fit.region_residual_px + DISTINCT_PX * self.tolerance_scale
+        h, w = self.shape
+        centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+        for k in range(TRIES):
+            fit = self._fit(k)
+            if fit is None:
+                return None
+            rival_res, _ = planar_residual(fit, samples.src[region], samples.dst[region])
+            if float(np.median(rival_res)) >= least and not _same_horizon(
+                fit, ground_fit.horizon_row_px, centre, h
+            ):
+                return fit
+        return None
+
+    def apart_from(self, ground_fit: Candidate, ground: GroundParams) -> BoolArray | None:
+        """Return the trusted samples the rival to this fit does not explain clearly better.
+
+        None: there is no rival. "Clearly better", per sample: a residual under
+        ``ground.rival_ratio`` times the fit's and smaller by ``ground.rival_margin_px``.
+        """
+        rival = self.against(ground_fit)
+        if rival is None:
+            return None
+        src, dst = self.samples.src, self.samples.dst
+        own, _ = planar_residual(ground_fit.fit.matrix, src, dst)
+        other, _ = planar_residual(rival, src, dst)
+        better = (other < ground.rival_ratio * own) & (
+            own - other > ground.rival_margin_px * self.tolerance_scale
+        )
+        return np.asarray(self.samples.trusted & ~better)
+
+
 def fit_rival(
     samples: Samples,
     ground_fit: Candidate,
@@ -71,36 +165,17 @@ def fit_rival(
     """Return the rival's homography, or None when the view above the region holds none.
 
     ``region_top`` is the top of the ground region as a share of the height; the samples
-    above it are fitted. A fit that explains the region nearly as well as the ground, or
-    that shares the ground's horizon, is the ground again.
+    above it are fitted (``RivalFits``, judged against this ground).
     """
-    src, dst, trusted = samples.src, samples.dst, samples.trusted
-    region = trusted & samples.region
-    if int(region.sum()) < 8:
-        return None
-    least = DISTINCT_FACTOR * ground_fit.region_residual_px + DISTINCT_PX * tolerance_scale
-    left = trusted & (src[:, 1] < region_top * shape[0])
-    drawing = dataclasses.replace(
-        plane, ransac_iterations=min(plane.ransac_iterations, RANSAC_ITERATIONS)
+    fits = RivalFits(
+        samples,
+        plane=plane,
+        threshold_px=threshold_px,
+        tolerance_scale=tolerance_scale,
+        shape=shape,
+        region_top=region_top,
     )
-    centre = ((shape[1] - 1) / 2.0, (shape[0] - 1) / 2.0)
-    for _ in range(TRIES):
-        if int(left.sum()) < 8:
-            return None
-        chosen = np.flatnonzero(left)
-        if len(chosen) > MAX_SAMPLES:  # evenly: the robust fit's cost grows with them
-            chosen = chosen[:: math.ceil(len(chosen) / MAX_SAMPLES)]
-        fit = fit_planar_motion(src[chosen], dst[chosen], drawing, threshold_px=threshold_px)
-        if fit is None:
-            return None
-        rival_res, _ = planar_residual(fit.matrix, src[region], dst[region])
-        if float(np.median(rival_res)) >= least and not _same_horizon(
-            fit.matrix, ground_fit.horizon_row_px, centre, shape[0]
-        ):
-            return fit.matrix
-        res, _ = planar_residual(fit.matrix, src, dst)
-        left &= ~(res < threshold_px)
-    return None
+    return fits.against(ground_fit)
 
 
 def _same_horizon(

@@ -190,6 +190,7 @@ def run(
     plane_hook = hook if memory is None else seeing(hook, seen)
     pose = start or env.start
     policy = RobotPolicy(sim, params.control)
+    translated = True  # the step before this frame's pair moved the robot (as commanded)
     for k in range(sim.steps):
         frame = renderer.render(pose)
         seen.clear()
@@ -204,7 +205,7 @@ def run(
             status, cmd = result.status.value, policy.step(result.status, result.command)
         remembered, side = None, None
         if memory is not None:
-            if seen and pair is not None:
+            if seen and pair is not None and (translated or sim.memory_after_spot_turns):
                 memory.observe(seen[-1], cut_rows=pair.cut_rows)
             side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
             if side is not None:
@@ -212,6 +213,7 @@ def run(
             remembered = to_world(memory.points, pose.x_m, pose.y_m, pose.heading_rad)
             memory.move(cmd.translation_m, cmd.rotation_rad)  # as commanded: no odometry
         t_cmd, r_cmd, theta = cmd.translation_m, cmd.rotation_rad, cmd.theta_rad
+        translated = t_cmd != 0.0
         t_exec = perturb(t_cmd, sim.motion_error, motion_rng)
         r_exec = perturb(r_cmd, sim.motion_error, motion_rng)
         record = step_record(
