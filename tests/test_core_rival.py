@@ -296,9 +296,44 @@ def test_driving_at_a_wall_the_floor_does_not_grow_onto_it() -> None:
         return out
 
     on, off = ious(True), ious(False)
-    late = [k for k, (floor, _) in enumerate(on) if 0.26 < floor < 0.36]
+    late = [k for k, (floor, _) in enumerate(on) if 0.22 < floor < 0.30]
     assert len(late) >= 3
-    # the floor covers 27-35 % of the view: held with it, lost to the compromise without
-    assert all(on[k][1] > 0.85 for k in late)
-    assert min(off[k][1] for k in late) < 0.4
+    # the floor covers 23-29 % of the view: held with it, lost to the compromise without
+    # (the whole view plane at 23 %)
+    assert all(on[k][1] > 0.9 for k in late)
+    assert min(off[k][1] for k in late) < 0.3
     assert np.mean([iou for _, iou in on]) > np.mean([iou for _, iou in off]) + 0.04
+
+
+def test_only_a_region_fit_that_explains_most_of_the_region_grows_apart() -> None:
+    # a poor region fit (the dashcam every 3rd frame: 60-100 px motion, residuals of 1-5
+    # px) lost most of its samples to any rival; below SETTLED_SUPPORT it grows as before
+    from vpcli.core.ground import SETTLED_SUPPORT, candidates, nominal_camera
+
+    floor, wall = _floor_homography(0.2), _wall_homography(0.2, 6.0)
+    clean = _homography_samples(floor, wall)
+    rng = np.random.default_rng(3)
+    noisy_dst = clean.dst.copy()
+    spoilt = clean.region & (rng.random(len(clean.src)) < 0.5)
+    noisy_dst[spoilt] += rng.normal(0.0, 4.0, (int(spoilt.sum()), 2)).astype(np.float32)
+    noisy = Samples(clean.src, noisy_dst, clean.trusted, clean.region)
+    for samples, expected in ((clean, True), (noisy, False)):
+        asked: list[float] = []
+
+        def apart(raw: Candidate, asked: list[float] = asked) -> None:
+            asked.append(raw.region_support)
+
+        candidates(
+            samples,
+            plane=PARAMS.plane,
+            ground=PARAMS.ground,
+            tolerance_px=PARAMS.plane.tolerance_px,
+            threshold_px=0.3,
+            camera=nominal_camera((120, 160)),
+            prior=None,
+            has_intrinsics=False,
+            apart=apart,  # type: ignore[arg-type]
+        )
+        assert bool(asked) is expected
+        if expected:
+            assert asked[0] >= SETTLED_SUPPORT

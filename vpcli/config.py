@@ -339,7 +339,8 @@ class GroundParams(_Section):
         "Pixels that another planar motion explains clearly better are not ground.",
         doc="A robust fit on the trusted samples above the ground region (two tries of at "
         "most 100 draws, the second on what the first left), kept when it explains the "
-        "region worse than the ground does (twice its median residual + 0.3 px) and its "
+        "lower half of the region worse than the ground does (twice its median residual + "
+        "0.3 px) and its "
         "horizon is not the ground's (a quarter of the height apart): a wall ahead or a "
         "facade, not the far floor. Where the ground moves at least `min_parallax_px`, "
         "plane pixels whose mean residual over a 9 px window (trusted pixels only) is "
@@ -352,7 +353,8 @@ class GroundParams(_Section):
         "With `rival`: the region's and the prior's candidates grow only onto the samples "
         "the rival does not explain clearly better.",
         doc="The rival is fitted before the candidates grow (the same fits serve the plane "
-        "test), against the region's own fit; a sample goes to it where its residual is "
+        "test), against the region's own fit when that explains at least 70 % of the region "
+        "(a poorer one grows as before); a sample goes to the rival where its residual is "
         "under `rival_ratio` times the fit's and smaller by `rival_margin_px`. Driving at a "
         "wall, the floor's fit grown onto the wall's foot (which moves like the floor within "
         "the tolerance) became a compromise of both planes that explained the whole view, "

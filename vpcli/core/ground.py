@@ -458,8 +458,12 @@ def candidates(
                 region_fit = fit.matrix
                 if apart is not None:
                     # a wall ahead near its foot moves like the floor within the tolerance:
-                    # grown onto it, the floor's fit becomes a compromise of the two planes
-                    within = apart(_evaluate(fit.matrix, "region", samples, **common))  # type: ignore[arg-type]
+                    # grown onto it, the floor's fit becomes a compromise of the two planes.
+                    # Only a region fit that explains most of the region is the floor's: a
+                    # poor one (large motion) lost most of its samples to any rival
+                    raw = _evaluate(fit.matrix, "region", samples, **common)  # type: ignore[arg-type]
+                    if raw.region_support >= SETTLED_SUPPORT:
+                        within = apart(raw)
                 out.append(evaluate(grow(fit.matrix, within), "region"))
     if prior is not None and ground.continuity:
         out.append(evaluate(grow(prior, within), "prior"))

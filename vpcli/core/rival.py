@@ -32,8 +32,15 @@ TRIES = 2
 
 DISTINCT_FACTOR = 2.0
 DISTINCT_PX = 0.3
-"""A rival explains the ground region worse than the ground: its median residual there is at
-least DISTINCT_FACTOR times the ground's + DISTINCT_PX (at the reference width)."""
+"""A rival explains the ground region's lower half worse than the ground: its median residual
+there is at least DISTINCT_FACTOR times the ground's + DISTINCT_PX (at the reference width)."""
+
+LOWER_SHARE = 0.5
+"""The rival is told from the ground on this lower share of the region's samples (by row),
+the nearest floor: driving at a wall whose foot is inside the region, the wall's samples
+there and the floor's near the foot fit the wall's motion, and its median residual over the
+whole region fell below that bound from a floor share of about 24 % (a compromise of both
+planes then explained the whole view; docs/method.md)."""
 
 HORIZON_APART = 0.25
 """A rival whose horizon is within this share of the height of the ground's is the far
@@ -113,14 +120,23 @@ class RivalFits:
     def against(self, ground_fit: Candidate) -> F64 | None:
         """Return the rival to this ground, or None when the view above the region holds none.
 
-        A fit that explains the region nearly as well as the ground, or that shares the
-        ground's horizon, is the ground again.
+        A fit that explains the region's lower half nearly as well as the ground, or that
+        shares the ground's horizon, is the ground again.
         """
         samples = self.samples
         region = samples.trusted & samples.region
         if int(region.sum()) < 8:
             return None
-        least = DISTINCT_FACTOR * ground_fit.region_residual_px + DISTINCT_PX * self.tolerance_scale
+        own = ground_fit.region_residual_px
+        rows = samples.src[:, 1]
+        lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - LOWER_SHARE))
+        if int(lower.sum()) >= 8:  # else the whole region
+            region = lower
+            res, _ = planar_residual(
+                ground_fit.fit.matrix, samples.src[region], samples.dst[region]
+            )
+            own = float(np.median(res))
+        least = DISTINCT_FACTOR * own + DISTINCT_PX * self.tolerance_scale
         h, w = self.shape
         centre = ((w - 1) / 2.0, (h - 1) / 2.0)
         for k in range(TRIES):
