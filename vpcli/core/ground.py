@@ -342,6 +342,35 @@ def _evaluate(
     )
 
 
+def _region_summary(
+    matrix: F64,
+    samples: Samples,
+    *,
+    plane: PlaneParams,
+    ground: GroundParams,
+    tolerance_px: float,
+    camera: F64,
+) -> Candidate:
+    """Score only what the rival needs of a fit: region support, residual and horizon.
+
+    The same values as ``_evaluate``'s, without its normal, parallax and checks (not valid).
+    """
+    res, mag = planar_residual(matrix, samples.src, samples.dst)
+    good = (res < tolerance_px + plane.tolerance_rel * mag) & samples.trusted
+    region = samples.region & samples.trusted
+    n_region = int(region.sum())
+    support = float((good & region).sum()) / n_region if n_region else 0.0
+    share = float(good.sum()) / max(1, int(samples.trusted.sum()))
+    row = None
+    if ground.horizon:
+        row = horizon_row(matrix, column_px=camera[0, 2], centre_row_px=camera[1, 2])
+    residual = float(np.median(res[region])) if n_region else math.inf
+    fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
+    return Candidate(
+        fit, "region", support, n_region, share, False, row, None, None, False, "", residual
+    )
+
+
 def connected_top(rows_px: FloatArray, *, start_px: float, max_gap_rows: int = 2) -> float | None:
     """Return the highest sample row reached from ``start_px`` upwards without a long gap.
 
@@ -461,7 +490,14 @@ def candidates(
                     # grown onto it, the floor's fit becomes a compromise of the two planes.
                     # Only a region fit that explains most of the region is the floor's: a
                     # poor one (large motion) lost most of its samples to any rival
-                    raw = _evaluate(fit.matrix, "region", samples, **common)  # type: ignore[arg-type]
+                    raw = _region_summary(
+                        fit.matrix,
+                        samples,
+                        plane=plane,
+                        ground=ground,
+                        tolerance_px=tolerance_px,
+                        camera=camera,
+                    )
                     if raw.region_support >= SETTLED_SUPPORT:
                         within = apart(raw)
                 out.append(evaluate(grow(fit.matrix, within), "region"))
