@@ -6,6 +6,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.config import PipelineParams
+from vpcli.core.records import Status
 from vpcli.sim.maps import CameraParams, EnvMap, Pose
 
 
@@ -79,3 +81,40 @@ def wall_env(start_x_m: float) -> EnvMap:
         camera=CameraParams(),
         obstacle_height_m=1.0,
     )
+
+
+def wall_approach(far_m: float, near_m: float, frames: int) -> list[Pose]:
+    """Poses driving straight at the wall of ``wall_env``, the distance shrinking geometrically."""
+    face = 5.0 - CameraParams().forward_offset_m
+    return [
+        Pose(face - far_m * (near_m / far_m) ** (k / (frames - 1)), 5.0, 0.0) for k in range(frames)
+    ]
+
+
+def floor_scores(
+    params: PipelineParams, poses: list[Pose], *, intrinsics: bool
+) -> list[tuple[Status, float, float]]:
+    """Return (status, floor share of the view, IoU of the plane with the floor) per pair.
+
+    The frames are rendered from ``wall_env(3.0)`` at the poses; with ``intrinsics`` the
+    pipeline knows the simulator camera's.
+    """
+    from vpcli.core import Pipeline
+    from vpcli.sim.render import Renderer, camera_intrinsics
+
+    renderer = Renderer(wall_env(3.0))
+    known = camera_intrinsics(renderer.camera) if intrinsics else None
+    pipeline = Pipeline(params, layers=True, intrinsics=known)
+    out = []
+    for k, pose in enumerate(poses):
+        frame = renderer.render(pose)
+        r = pipeline.step(frame.image, frame_index=k, timestamp_ns=k * 100_000_000)
+        if r is None:
+            continue
+        assert r.layers is not None
+        plane = r.layers.dominant_plane > 0
+        h, w = plane.shape
+        truth = cv2.resize(frame.floor_mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        iou = float((plane & truth).sum()) / max(1, int((plane | truth).sum()))
+        out.append((r.status, float(truth.mean()), iou))
+    return out

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import cv2
-
-from tests.synthetic import wall_env
+from tests.synthetic import floor_scores, wall_approach
 from vpcli.config import PipelineParams
-from vpcli.core import Pipeline, Status
-from vpcli.sim.maps import CameraParams, Pose
-from vpcli.sim.render import Renderer, camera_intrinsics
+from vpcli.core import Status
+from vpcli.sim.maps import Pose
 
 # processed at 160x120 and grown onto every sample (not ground.rival_first), where the
 # grown candidates near the wall are compromises; with rival_first the floor is held one
@@ -18,40 +15,13 @@ ON = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": True})
 OFF = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": False})
 
 
-def _renderer() -> Renderer:
-    """A wall across the view from x = 5 m on, seen by the simulator's default camera."""
-    return Renderer(wall_env(3.0))
-
-
 def _run(params: PipelineParams, poses: list[Pose]) -> list[tuple[Status, float]]:
     """Return (status, IoU of the plane with the rendered floor) per pair, with intrinsics."""
-    renderer = _renderer()
-    pipeline = Pipeline(params, layers=True, intrinsics=camera_intrinsics(renderer.camera))
-    out = []
-    for k, pose in enumerate(poses):
-        frame = renderer.render(pose)
-        r = pipeline.step(frame.image, frame_index=k, timestamp_ns=k * 100_000_000)
-        if r is None:
-            continue
-        assert r.layers is not None
-        plane = r.layers.dominant_plane > 0
-        h, w = plane.shape
-        truth = cv2.resize(frame.floor_mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        iou = float((plane & truth).sum()) / max(1, int((plane | truth).sum()))
-        out.append((r.status, iou))
-    return out
-
-
-def _approach(far_m: float, near_m: float, frames: int) -> list[Pose]:
-    """Poses driving straight at the wall, the distance shrinking geometrically."""
-    face = 5.0 - CameraParams().forward_offset_m
-    return [
-        Pose(face - far_m * (near_m / far_m) ** (k / (frames - 1)), 5.0, 0.0) for k in range(frames)
-    ]
+    return [(status, iou) for status, _, iou in floor_scores(params, poses, intrinsics=True)]
 
 
 def test_near_a_wall_the_regions_own_fit_is_the_floor() -> None:
-    poses = _approach(2.0, 0.35, 40)
+    poses = wall_approach(2.0, 0.35, 40)
     on, off = _run(ON, poses), _run(OFF, poses)
     lost = next(k for k, (s, _) in enumerate(off) if s is Status.NO_PLANE)
     # until then a grown candidate is valid and the fallback is not tried: the same results

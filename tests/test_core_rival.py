@@ -12,7 +12,7 @@ from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 from vpcli.core.ground import Candidate, Samples, choose, horizon_row, planar_residual
 from vpcli.core.records import PlaneFit
-from vpcli.core.rival import cede_to_rival, fit_rival
+from vpcli.core.rival import RivalFits, cede_to_rival, fit_rival
 from vpcli.sim.maps import Pose
 from vpcli.sim.render import Renderer
 
@@ -223,6 +223,18 @@ def test_at_twice_the_reference_width_the_rival_takes_the_same_patch() -> None:
     assert np.array_equal(big, twice(once))
 
 
+def _rival_fits(samples: Samples) -> RivalFits:
+    """The fits above the region of a 160x120 frame's samples, at the reference width."""
+    return RivalFits(
+        samples,
+        plane=PARAMS.plane,
+        threshold_px=0.3,
+        tolerance_scale=1.0,
+        shape=(120, 160),
+        region_top=0.65,
+    )
+
+
 def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     import vpcli.core.rival as rival_module
 
@@ -236,14 +248,7 @@ def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -
     monkeypatch.setattr(rival_module, "fit_planar_motion", counted)
     floor, wall = _floor_homography(0.2), _wall_homography(0.2, 6.0)
     samples = _homography_samples(floor, wall)
-    fits = rival_module.RivalFits(
-        samples,
-        plane=PARAMS.plane,
-        threshold_px=0.3,
-        tolerance_scale=1.0,
-        shape=(120, 160),
-        region_top=0.65,
-    )
+    fits = _rival_fits(samples)
     first = fits.against(_ground(floor, samples))
     again = fits.against(_ground(floor, samples, horizon=False))
     assert first is not None and again is not None and np.array_equal(first, again)
@@ -257,14 +262,7 @@ def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -
     assert within[upper].mean() < 0.3
     # the view above the region is floor too: there is no rival, every sample may be grown on
     only_floor = _homography_samples(floor, floor)
-    same = rival_module.RivalFits(
-        only_floor,
-        plane=PARAMS.plane,
-        threshold_px=0.3,
-        tolerance_scale=1.0,
-        shape=(120, 160),
-        region_top=0.65,
-    )
+    same = _rival_fits(only_floor)
     assert same.apart_from(_ground(floor, only_floor), PARAMS.ground) is None
 
 
@@ -273,27 +271,13 @@ def test_driving_at_a_wall_the_floor_does_not_grow_onto_it() -> None:
     # wall's foot, then the wall, and becomes a compromise of both planes that calls the
     # whole view plane; grown only where the rival does not explain the flow better, it
     # stays the floor's, and the rival takes the wall
-    from tests.test_core_region_fallback import _approach
+    from tests.synthetic import floor_scores, wall_approach
 
-    renderer = Renderer(wall_env(3.0))
-    poses = _approach(2.0, 0.35, 40)
+    poses = wall_approach(2.0, 0.35, 40)
 
     def ious(rival_first: bool) -> list[tuple[float, float]]:
         params = PipelineParams().with_overrides({"ground.rival_first": rival_first})
-        pipeline = Pipeline(params, layers=True)
-        out = []
-        for k, pose in enumerate(poses):
-            frame = renderer.render(pose)
-            r = pipeline.step(frame.image, frame_index=k, timestamp_ns=k * 100_000_000)
-            if r is None:
-                continue
-            assert r.layers is not None
-            plane = r.layers.dominant_plane > 0
-            h, w = plane.shape
-            truth = cv2.resize(frame.floor_mask, (w, h), interpolation=cv2.INTER_NEAREST) > 0
-            iou = float((plane & truth).sum()) / max(1, int((plane | truth).sum()))
-            out.append((float(truth.mean()), iou))
-        return out
+        return [(floor, iou) for _, floor, iou in floor_scores(params, poses, intrinsics=False)]
 
     on, off = ious(True), ious(False)
     late = [k for k, (floor, _) in enumerate(on) if 0.22 < floor < 0.30]
