@@ -12,7 +12,7 @@ from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 from vpcli.core.ground import Candidate, Samples, choose, horizon_row, planar_residual
 from vpcli.core.records import PlaneFit
-from vpcli.core.rival import RivalFits, cede_to_rival, fit_rival
+from vpcli.core.rival import RivalFits, cede_to_rival
 from vpcli.sim.maps import Pose
 from vpcli.sim.render import Renderer
 
@@ -106,30 +106,23 @@ def _ground(matrix: np.ndarray, samples: Samples, *, horizon: bool = True) -> Ca
 
 def test_the_rival_is_the_wall_above_the_region_and_not_the_far_floor() -> None:
     floor, wall = _floor_homography(0.2), _wall_homography(0.2, 6.0)
-    common = {
-        "plane": PARAMS.plane,
-        "threshold_px": 0.3,
-        "tolerance_scale": 1.0,
-        "shape": (120, 160),
-        "region_top": 0.65,
-    }
     with_wall = _homography_samples(floor, wall)
-    rival = fit_rival(with_wall, _ground(floor, with_wall), **common)  # type: ignore[arg-type]
+    rival = _rival_fits(with_wall).against(_ground(floor, with_wall))
     assert rival is not None
     upper = with_wall.src[:, 1] < 60
     residual, _ = planar_residual(rival, with_wall.src[upper], with_wall.dst[upper])
     assert float(residual.max()) < 0.3  # it moves the wall's samples as the wall does
     # the view above the region is floor too: the fit there is the ground again
     only_floor = _homography_samples(floor, floor)
-    assert fit_rival(only_floor, _ground(floor, only_floor), **common) is None  # type: ignore[arg-type]
+    assert _rival_fits(only_floor).against(_ground(floor, only_floor)) is None
     # also when the ground's horizon is unknown: the fit explains the region as well
     unknown = _ground(floor, only_floor, horizon=False)
-    assert fit_rival(only_floor, unknown, **common) is None  # type: ignore[arg-type]
+    assert _rival_fits(only_floor).against(unknown) is None
     # the far floor fitted apart explains the region worse, but it has the ground's horizon
     # (a camera pitched 30 deg down: the whole view is floor)
     near, far = _floor_homography(0.2, 30.0), _floor_homography(0.3, 30.0)
     apart = _homography_samples(near, far)
-    assert fit_rival(apart, _ground(near, apart), **common) is None  # type: ignore[arg-type]
+    assert _rival_fits(apart).against(_ground(near, apart)) is None
 
 
 def _shift(dx: float) -> np.ndarray:

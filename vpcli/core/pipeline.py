@@ -101,9 +101,9 @@ class PairStart:
     border_rows: int
     """Rows the repulsive field treats as border (``Pipeline._border_rows``)."""
     rival_from: tuple[RivalFits, Candidate] | None = None
-    """What ``finish`` fits the ground's rival on (core/rival.py): the samples, the chosen
-    ground and the robust fit's threshold; None without a rival to look for. The next
-    frame's ground does not depend on the rival, so it is fitted in ``finish``."""
+    """What ``finish`` judges the ground's rival with (core/rival.py): the fits above the
+    ground region (made in ``begin`` when ``ground.rival_first`` grows the candidates apart
+    from them, else in ``finish``) and the chosen ground; None without a rival to look for."""
 
 
 def to_gray(image: np.ndarray) -> ImageU8:

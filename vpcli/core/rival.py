@@ -168,32 +168,6 @@ class RivalFits:
         return np.asarray(self.samples.trusted & ~better)
 
 
-def fit_rival(
-    samples: Samples,
-    ground_fit: Candidate,
-    *,
-    plane: PlaneParams,
-    threshold_px: float,
-    tolerance_scale: float,
-    shape: tuple[int, int],
-    region_top: float,
-) -> F64 | None:
-    """Return the rival's homography, or None when the view above the region holds none.
-
-    ``region_top`` is the top of the ground region as a share of the height; the samples
-    above it are fitted (``RivalFits``, judged against this ground).
-    """
-    fits = RivalFits(
-        samples,
-        plane=plane,
-        threshold_px=threshold_px,
-        tolerance_scale=tolerance_scale,
-        shape=shape,
-        region_top=region_top,
-    )
-    return fits.against(ground_fit)
-
-
 def _same_horizon(
     matrix: F64, ground_row_px: float | None, centre: tuple[float, float], height_px: int
 ) -> bool:
