@@ -254,6 +254,20 @@ def region_mask(points: FloatArray, shape: tuple[int, int], region: tuple[float,
     return np.asarray((x >= x0 * w) & (x <= x1 * w) & (y >= y0 * h) & (y <= y1 * h))
 
 
+def _support(
+    matrix: F64, samples: Samples, plane: PlaneParams, tolerance_px: float
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, float, float]:
+    """Return a motion's residuals, planar flows, trusted inliers, the region's trusted
+    samples, the share of those it explains and the share of all trusted samples."""
+    res, mag = planar_residual(matrix, samples.src, samples.dst)
+    good = (res < tolerance_px + plane.tolerance_rel * mag) & samples.trusted
+    region = samples.region & samples.trusted
+    n_region = int(region.sum())
+    support = float((good & region).sum()) / n_region if n_region else 0.0
+    share = float(good.sum()) / max(1, int(samples.trusted.sum()))
+    return res, mag, good, region, support, share
+
+
 def _evaluate(
     matrix: F64,
     origin: str,
@@ -267,9 +281,8 @@ def _evaluate(
     has_intrinsics: bool,
 ) -> Candidate:
     """Score one candidate: region support, agreement with the prior, horizon and normal."""
-    res, mag = planar_residual(matrix, samples.src, samples.dst)
-    inl = res < tolerance_px + plane.tolerance_rel * mag
-    good = inl & samples.trusted
+    res, mag, good, region, support, share = _support(matrix, samples, plane, tolerance_px)
+    n_region = int(region.sum())
     scale = tolerance_px / plane.tolerance_px if plane.tolerance_px > 0 else 1.0
     in_region = good & samples.region
     normal = rotation = None
@@ -284,10 +297,6 @@ def _evaluate(
     top = connected_top(
         samples.src[telling, 1], start_px=float(samples.src[samples.region, 1].min(initial=np.inf))
     )
-    region = samples.region & samples.trusted
-    n_region = int(region.sum())
-    support = float((good & region).sum()) / n_region if n_region else 0.0
-    share = float(good.sum()) / max(1, int(samples.trusted.sum()))
     agrees = origin == "prior"  # the prediction itself, refitted
     if prior is not None and ground.continuity and n_region and not agrees:
         pts = samples.src[region]
@@ -355,12 +364,8 @@ def _region_summary(
 
     The same values as ``_evaluate``'s, without its normal, parallax and checks (not valid).
     """
-    res, mag = planar_residual(matrix, samples.src, samples.dst)
-    good = (res < tolerance_px + plane.tolerance_rel * mag) & samples.trusted
-    region = samples.region & samples.trusted
+    res, _, _, region, support, share = _support(matrix, samples, plane, tolerance_px)
     n_region = int(region.sum())
-    support = float((good & region).sum()) / n_region if n_region else 0.0
-    share = float(good.sum()) / max(1, int(samples.trusted.sum()))
     row = None
     if ground.horizon:
         row = horizon_row(matrix, column_px=camera[0, 2], centre_row_px=camera[1, 2])
