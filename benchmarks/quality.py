@@ -126,6 +126,8 @@ class Scene:
     """The rendering camera's pinhole intrinsics (what ``--camera`` would give)."""
     new: bool = False
     """One of the scenes added with issue 9 (the others are the first seven)."""
+    held_out: bool = False
+    """Rendered to check a choice made on another scene: listed, not in the means."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,8 @@ class SceneSpec:
     score_turns: bool = True
     truth: str = TRUTH_DEFAULT
     new: bool = False
+    held_out: bool = False
+    """Rendered to check a choice made on another scene: listed, not in the means."""
 
 
 STREET_CAMERA = CameraParams(height_m=1.2, pitch_deg=8.0, focal_px=300.0)
@@ -297,6 +301,32 @@ SPECS: tuple[SceneSpec, ...] = (
         new=True,
     ),
     SceneSpec(
+        "wall-drive-low",
+        "the wall drive with a camera 0.25 m high, pitched 15 deg, focal 260 px, from "
+        "2.5 m to 0.35 m",
+        ((6.0, 0.0, 6.4, 10.0),),
+        camera=CameraParams(height_m=0.25, pitch_deg=15.0, focal_px=260.0),
+        start=Pose(2.0, 3.8, 0.0),
+        approach_m=(2.5, 0.35),
+        seed=21,
+        score_turns=False,
+        new=True,
+        held_out=True,
+    ),
+    SceneSpec(
+        "wall-drive-high",
+        "the wall drive with a camera 0.6 m high, pitched 40 deg, focal 320 px, from "
+        "1.8 m to 0.45 m",
+        ((6.0, 0.0, 6.4, 10.0),),
+        camera=CameraParams(height_m=0.6, pitch_deg=40.0, focal_px=320.0),
+        start=Pose(2.0, 3.8, 0.0),
+        approach_m=(1.8, 0.45),
+        seed=22,
+        score_turns=False,
+        new=True,
+        held_out=True,
+    ),
+    SceneSpec(
         "low-wide-glossy",
         "camera 0.12 m high, focal 150 px, barrel k1 -0.08 (about 100 deg wide), over a "
         "glossy floor mirroring 8 ceiling lights; 3.5 m walls, box ahead-left",
@@ -434,6 +464,7 @@ def render_scene(spec: SceneSpec, frames: int) -> Scene:
         mover_fraction=mover_fraction,
         intrinsics=camera_intrinsics(renderer.camera),
         new=spec.new,
+        held_out=spec.held_out,
     )
 
 
@@ -698,13 +729,16 @@ def evaluate_settings(
         per_scene = [run_setting(params, s, intrinsics=known) for s in scenes]
         step_s = [t for r in per_scene for t in r.step_s]
         median_s = float(np.median(step_s)) if step_s else 0.0
-        turn_frames = sum(r.turn_frames for r in per_scene)
+        judged = [r for r, s in zip(per_scene, scenes, strict=True) if not s.held_out]
+        turn_frames = sum(r.turn_frames for r in judged)
         old = [r.mean_iou for r, s in zip(per_scene, scenes, strict=True) if not s.new]
-        new = [r.mean_iou for r, s in zip(per_scene, scenes, strict=True) if s.new]
+        new = [
+            r.mean_iou for r, s in zip(per_scene, scenes, strict=True) if s.new and not s.held_out
+        ]
         row = {
             "setting": name,
             "overrides": dict(overrides),
-            "mean_iou": float(np.mean([r.mean_iou for r in per_scene])),
+            "mean_iou": float(np.mean([r.mean_iou for r in judged])),
             "mean_iou_first7": float(np.mean(old)) if old else None,
             "mean_iou_new": float(np.mean(new)) if new else None,
             "wall_drive": {
@@ -712,15 +746,15 @@ def evaluate_settings(
                 for r, s in zip(per_scene, scenes, strict=True)
                 if s.name.startswith("wall-drive")
             },
-            "worst_scene_iou": min(r.mean_iou for r in per_scene),
-            "worst_scene": min(per_scene, key=lambda r: r.mean_iou).scene,
+            "worst_scene_iou": min(r.mean_iou for r in judged),
+            "worst_scene": min(judged, key=lambda r: r.mean_iou).scene,
             "fps": 1.0 / median_s if median_s > 0 else 0.0,
             "turn_frames": turn_frames,
-            "turn_right": sum(r.turn_right for r in per_scene),
+            "turn_right": sum(r.turn_right for r in judged),
             "turn_accuracy": (
-                sum(r.turn_right for r in per_scene) / turn_frames if turn_frames else 0.0
+                sum(r.turn_right for r in judged) / turn_frames if turn_frames else 0.0
             ),
-            "no_plane_frames": sum(r.no_plane for r in per_scene),
+            "no_plane_frames": sum(r.no_plane for r in judged),
             "scenes": {
                 r.scene: {k: v for k, v in r.__dict__.items() if k != "step_s"} for r in per_scene
             },
@@ -772,13 +806,17 @@ def markdown(
         "10 frames/s, scored against the renderer's exact floor masks (IoU of the floor "
         "class, `vpcli/core/metrics.py`, truth resized to processing resolution). The "
         "first seven are the scenes the defaults were chosen on; the others (marked new) "
-        "came with issue 9 (real footage: streets, a vehicle ahead, a low wide-angle camera):",
+        "came with issue 9 (real footage: streets, a vehicle ahead, a low wide-angle camera). "
+        "The scenes marked held out are in no mean, total or worst scene: they were rendered "
+        "on 2026-12-24 after the rival's distinctness test was chosen on wall-drive, to check "
+        "that choice at two other cameras:",
         "",
         "| scene | what | step per frame, m | truth covers |",
         "|---|---|---|---|",
     ]
     out += [
-        f"| {s.name}{' (new)' if s.new else ''} | {s.description} | {s.step_m} | {s.truth} |"
+        f"| {s.name}{' (new)' if s.new else ''}{' (held out)' if s.held_out else ''} | "
+        f"{s.description} | {s.step_m} | {s.truth} |"
         for s in scenes
     ]
     out += [
@@ -809,8 +847,8 @@ def markdown(
         "",
         "### Quality versus speed",
         "",
-        "Mean IoU is over all the scenes of the run, old and new; the next two columns split "
-        "it into the first seven scenes and the new ones.",
+        "Mean IoU is over all the scenes of the run, old and new, but the held-out ones; "
+        "the next two columns split it into the first seven scenes and the new ones.",
         "",
         "| setting | mean IoU | first 7 | new | worst scene (IoU) | turn right | "
         "frames w/o plane | frames/s |",

@@ -91,7 +91,9 @@ def test_wall_measure_finds_the_first_frame_below_half() -> None:
 def test_new_scenes_render_with_what_they_promise() -> None:
     bench = load_benchmark()
     specs = {s.name: s for s in bench.SPECS}  # type: ignore[attr-defined]
-    assert len(specs) == 14 and sum(s.new for s in specs.values()) == 7
+    assert len(specs) == 16 and sum(s.new for s in specs.values()) == 9
+    held_out = {name for name, s in specs.items() if s.held_out}
+    assert held_out == {"wall-drive-low", "wall-drive-high"}
     wall = bench.render_scene(specs["wall-drive"], 5)  # type: ignore[attr-defined]
     fl = wall.floor_fraction
     assert fl[0] > 0.85 and fl[-1] < 0.15 and fl == sorted(fl, reverse=True)
@@ -102,3 +104,15 @@ def test_new_scenes_render_with_what_they_promise() -> None:
     assert street.sky_fraction[0] > 0.02
     glossy = bench.render_scene(specs["low-wide-glossy"], 2)  # type: ignore[attr-defined]
     assert glossy.images[0].max() > 240  # the highlights
+
+
+def test_held_out_scenes_are_scored_but_in_no_mean() -> None:
+    bench = load_benchmark()
+    specs = {s.name: s for s in bench.SPECS}  # type: ignore[attr-defined]
+    scenes = [bench.render_scene(specs[name], 3) for name in ("left", "wall-drive-low")]  # type: ignore[attr-defined]
+    (row,) = bench.evaluate_settings(scenes, {"defaults": {}}, log=lambda _line: None)  # type: ignore[attr-defined]
+    left, wall = row["scenes"]["left"], row["scenes"]["wall-drive-low"]
+    assert wall["mean_iou"] != left["mean_iou"]
+    assert row["mean_iou"] == left["mean_iou"] and row["worst_scene"] == "left"
+    assert row["mean_iou_new"] is None
+    assert "wall-drive-low" in row["wall_drive"]

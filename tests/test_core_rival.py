@@ -125,6 +125,50 @@ def test_the_rival_is_the_wall_above_the_region_and_not_the_far_floor() -> None:
     assert _rival_fits(apart).against(_ground(near, apart)) is None
 
 
+def test_the_rival_is_told_from_the_nearest_floors_own_motion_not_from_a_compromise() -> None:
+    # driving at a wall whose foot is inside the ground region (rows 84 and 92 of it are
+    # wall), the region's fit is a compromise of floor and wall: against its residual on the
+    # region's lower half the wall is not clearly worse, against the floor's own fit there it is
+    floor, wall = _floor_homography(0.1), _wall_homography(0.1, 3.0)
+    samples = _homography_samples(floor, wall, split_row=96.0)
+    region = samples.region & samples.trusted
+    assert (samples.src[region, 1] < 96).any() and (samples.src[region, 1] > 96).any()
+    matrix, _ = cv2.findHomography(samples.src[region], samples.dst[region], 0)
+    compromise = _ground(matrix, samples)
+    lower = region & (samples.src[:, 1] >= 100)
+    mixed, _ = planar_residual(matrix, samples.src[lower], samples.dst[lower])
+    walls, _ = planar_residual(wall, samples.src[lower], samples.dst[lower])
+    assert float(np.median(walls)) < 2.0 * float(np.median(mixed))
+    rival = _rival_fits(samples).against(compromise)
+    assert rival is not None
+    upper = samples.src[:, 1] < 60
+    residual, _ = planar_residual(rival, samples.src[upper], samples.dst[upper])
+    assert float(residual.max()) < 0.3  # the wall's motion
+
+
+def test_driving_at_a_wall_the_floor_is_held_while_it_covers_15_to_20_percent(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # the rendered drive: the ground region holds the wall's foot, the ground is a compromise,
+    # and the wall's motion explains the near floor within 3 times its residual there
+    from tests.synthetic import floor_scores, wall_approach
+
+    poses = wall_approach(2.0, 0.35, 40)
+
+    def late() -> list[float]:
+        scores = floor_scores(PipelineParams(), poses, intrinsics=False)
+        return [iou for _, floor, iou in scores if 0.14 < floor < 0.2]
+
+    held = late()
+    assert len(held) >= 2 and min(held) >= 0.5
+    # judged against the ground's own residual (the compromise's), the wall is the ground again
+    import vpcli.core.rival as rival_module
+
+    real = rival_module.RivalFits._nearest_floor
+    monkeypatch.setattr(
+        rival_module.RivalFits, "_nearest_floor", lambda self: (real(self)[0], math.inf)
+    )
+    assert max(late()) < 0.45
+
+
 def _shift(dx: float) -> np.ndarray:
     """Return the homography of a shift by dx pixels to the right."""
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -225,6 +269,7 @@ def _rival_fits(samples: Samples) -> RivalFits:
         tolerance_scale=1.0,
         shape=(120, 160),
         region_top=0.65,
+        margin_px=PARAMS.ground.rival_margin_px,
     )
 
 
@@ -245,7 +290,8 @@ def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -
     first = fits.against(_ground(floor, samples))
     again = fits.against(_ground(floor, samples, horizon=False))
     assert first is not None and again is not None and np.array_equal(first, again)
-    assert len(calls) == 1  # the wall's fit, judged against two grounds
+    # the wall's fit and the nearest floor's (the region's lower half), judged against two grounds
+    assert len(calls) == 2
     # the samples the ground may grow onto: not the wall's, which the rival explains
     within = fits.apart_from(_ground(floor, samples), PARAMS.ground)
     assert within is not None
@@ -273,11 +319,11 @@ def test_driving_at_a_wall_the_floor_does_not_grow_onto_it() -> None:
         return [(floor, iou) for _, floor, iou in floor_scores(params, poses, intrinsics=False)]
 
     on, off = ious(True), ious(False)
-    late = [k for k, (floor, _) in enumerate(on) if 0.22 < floor < 0.30]
-    assert len(late) >= 3
-    # the floor covers 23-29 % of the view: held with it, lost to the compromise without
-    # (the whole view plane at 23 %)
-    assert all(on[k][1] > 0.9 for k in late)
+    late = [k for k, (floor, _) in enumerate(on) if 0.17 < floor < 0.30]
+    assert len(late) >= 4
+    # the floor covers 18-29 % of the view: held with it, lost to the compromise without
+    # (IoU 0.25 at 18 %)
+    assert all(on[k][1] > 0.7 for k in late)
     assert min(off[k][1] for k in late) < 0.3
     assert np.mean([iou for _, iou in on]) > np.mean([iou for _, iou in off]) + 0.04
 

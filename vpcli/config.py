@@ -339,8 +339,9 @@ class GroundParams(_Section):
         "Pixels that another planar motion explains clearly better are not ground.",
         doc="A robust fit on the trusted samples above the ground region (two tries of at "
         "most 100 draws, the second on what the first left), kept when it explains the "
-        "lower half of the region worse than the ground does (twice its median residual + "
-        "0.3 px) and its "
+        "lower half of the region clearly worse than the best planar motion there (4 times "
+        "the median residual of the better of the ground and a robust fit of that lower "
+        "half alone, + `rival_margin_px`) and its "
         "horizon is not the ground's (a quarter of the height apart): a wall ahead or a "
         "facade, not the far floor. Where the ground moves at least `min_parallax_px`, "
         "plane pixels whose mean residual over a 9 px window (trusted pixels only) is "

@@ -586,6 +586,7 @@ class Pipeline:
                 tolerance_scale=self._tolerance_scale(shape[1]),
                 shape=shape,
                 region_top=p.ground.region[2],
+                margin_px=p.ground.rival_margin_px,
             )
         found = candidates(
             samples,

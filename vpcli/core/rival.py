@@ -30,10 +30,15 @@ BoolArray = npt.NDArray[np.bool_]
 TRIES = 2
 """Robust fits above the region; the second on the samples the first did not explain."""
 
-DISTINCT_FACTOR = 2.0
-DISTINCT_PX = 0.3
-"""A rival explains the ground region's lower half worse than the ground: its median residual
-there is at least DISTINCT_FACTOR times the ground's + DISTINCT_PX (at the reference width)."""
+DISTINCT_FACTOR = 4.0
+"""A rival explains the ground region's lower half worse than the best planar motion there:
+its median residual is at least DISTINCT_FACTOR times that motion's + ``ground.rival_margin_px``
+(at the reference width). The best motion is the better of the ground's and a robust fit of
+that lower half alone: driving at a wall whose foot is inside the region, the ground is a
+compromise of floor and wall whose residual on the near floor is 2-6 times the floor's own
+fit's, and against it the wall was the ground again from a floor share of 19 % (docs/method.md).
+Against the compromise the factor was 2, with 0.3 px instead of the margin: a fixed floor that
+grew with nothing while the flow shrank near the wall."""
 
 LOWER_SHARE = 0.5
 """The rival is told from the ground on this lower share of the region's samples (by row),
@@ -82,9 +87,12 @@ class RivalFits:
         tolerance_scale: float,
         shape: tuple[int, int],
         region_top: float,
+        margin_px: float,
     ) -> None:
-        """Keep what the fits need; ``region_top`` is the top of the ground region (a share)."""
+        """Keep what the fits need; ``region_top`` is the top of the ground region (a share),
+        ``margin_px`` the rival's least margin (``ground.rival_margin_px``)."""
         self.samples = samples
+        self.margin_px = margin_px
         self.threshold_px = threshold_px
         self.tolerance_scale = tolerance_scale
         self.shape = shape
@@ -94,6 +102,7 @@ class RivalFits:
         self._left = samples.trusted & (samples.src[:, 1] < region_top * shape[0])
         self._fits: list[F64] = []
         self._done = False
+        self._nearest: tuple[BoolArray, float] | None = None
 
     def _fit(self, k: int) -> F64 | None:
         """Return the k-th fit above the region, made when first asked for (None: no more)."""
@@ -117,26 +126,38 @@ class RivalFits:
             self._left = left & ~(res < self.threshold_px)
         return self._fits[k] if k < len(self._fits) else None
 
+    def _nearest_floor(self) -> tuple[BoolArray, float]:
+        """Return the region's lower half (its trusted samples) and the median residual there
+        of a robust fit of those samples alone (inf: none), made when first asked for."""
+        if self._nearest is None:
+            samples = self.samples
+            region = samples.trusted & samples.region
+            rows = samples.src[:, 1]
+            lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - LOWER_SHARE))
+            if int(lower.sum()) >= 8:  # else the whole region
+                region = lower
+            src, dst = samples.src[region], samples.dst[region]
+            fit = fit_planar_motion(src, dst, self._drawing, threshold_px=self.threshold_px)
+            best = math.inf
+            if fit is not None:
+                best = float(np.median(planar_residual(fit.matrix, src, dst)[0]))
+            self._nearest = (region, best)
+        return self._nearest
+
     def against(self, ground_fit: Candidate) -> F64 | None:
         """Return the rival to this ground, or None when the view above the region holds none.
 
-        A fit that explains the region's lower half nearly as well as the ground, or that
-        shares the ground's horizon, is the ground again.
+        A fit that explains the region's lower half not clearly worse than the best planar
+        motion there (DISTINCT_FACTOR), or that shares the ground's horizon, is the ground
+        again.
         """
         samples = self.samples
-        region = samples.trusted & samples.region
-        if int(region.sum()) < 8:
+        if int((samples.trusted & samples.region).sum()) < 8:
             return None
-        own = ground_fit.region_residual_px
-        rows = samples.src[:, 1]
-        lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - LOWER_SHARE))
-        if int(lower.sum()) >= 8:  # else the whole region
-            region = lower
-            res, _ = planar_residual(
-                ground_fit.fit.matrix, samples.src[region], samples.dst[region]
-            )
-            own = float(np.median(res))
-        least = DISTINCT_FACTOR * own + DISTINCT_PX * self.tolerance_scale
+        region, best = self._nearest_floor()
+        res, _ = planar_residual(ground_fit.fit.matrix, samples.src[region], samples.dst[region])
+        own = min(float(np.median(res)), best)
+        least = DISTINCT_FACTOR * own + self.margin_px * self.tolerance_scale
         h, w = self.shape
         centre = ((w - 1) / 2.0, (h - 1) / 2.0)
         for k in range(TRIES):
