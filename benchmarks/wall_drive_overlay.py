@@ -20,7 +20,7 @@ import quality
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline
 
-FRAMES = (28, 32, 34, 36)
+FRAMES = (32, 34, 36, 37)
 SETTINGS = (("rival_first (default)", {}), ("without rival_first", {"ground.rival_first": False}))
 
 
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     spec = next(s for s in quality.SPECS if s.name == "wall-drive")
     scene = quality.render_scene(spec, 40)
     green, red = np.array([0.1, 0.9, 0.1]), np.array([0.9, 0.1, 0.1])
-    fig, axes = plt.subplots(len(SETTINGS), len(FRAMES), figsize=(4 * len(FRAMES), 7.6))
+    fig, axes = plt.subplots(len(SETTINGS), len(FRAMES), figsize=(4 * len(FRAMES), 8.4))
     for i, (label, overrides) in enumerate(SETTINGS):
         found = panels(PipelineParams().with_overrides(overrides), scene)
         for j, k in enumerate(FRAMES):
