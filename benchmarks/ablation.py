@@ -39,6 +39,7 @@ PIECES: dict[str, dict[str, object]] = {
     "without the normal": {"ground.normal": False},
     "telling inliers by the whole flow": {"ground.translational_parallax": False},
     "without the rival": {"ground.rival": False},
+    "without the rival first": {"ground.rival_first": False},
     "ties by the share of the view": {"ground.tie_break": "share"},
     "without the prewarp": {"flow.prewarp": False},
     "without the forward-backward check": {"confidence.fb_check": False},
@@ -85,7 +86,9 @@ def measure(
     log: bool = True,
 ) -> list[Row]:
     """Run every setting over the real clips (when present) and the rendered scenes."""
-    scenes = [quality.render_scene(spec, scene_frames) for spec in quality.SPECS]
+    scenes = [
+        quality.render_scene(spec, scene_frames) for spec in quality.SPECS if not spec.held_out
+    ]
     clips = realdata.CLIPS if realdata.REALDATA.is_dir() else ()
     rows = []
     for name, overrides in pieces.items():
@@ -117,6 +120,14 @@ def measure(
     return rows
 
 
+def _processed(width_px: int, height_px: int) -> str:
+    """Return the size the default pipeline processes a frame of this size at."""
+    from vpcli.core import Pipeline
+
+    scale = Pipeline(PipelineParams()).scale_for(width_px)
+    return f"{round(width_px * scale)}x{round(height_px * scale)}"
+
+
 def markdown(rows: list[Row], command: str) -> str:
     """Return the page: the table and how to read it."""
     real = [c for c in REAL_COLUMNS if rows and c[0] in rows[0].real]
@@ -132,9 +143,11 @@ def markdown(rows: list[Row], command: str) -> str:
         "parameters: [parameters.md](parameters.md)). Real footage: the clips and measures",
         "of [benchmarks.md](benchmarks.md#real-footage-benchmarksrealdatapy) (shares of the",
         "frames' pixels; the sky box and the OpenBot top rows should be low, the rest high).",
-        "Rendered: the 14 scenes of `benchmarks/quality.py`, 40 frames each, mean IoU against",
+        f"Rendered: the {sum(not s.held_out for s in quality.SPECS)} scenes of "
+        "`benchmarks/quality.py` (not its held-out ones), 40 frames each, mean IoU against",
         "the renderer's exact floor masks, and the turn direction where it is clear;",
-        "frames/s: the core pipeline alone on the rendered scenes (320x240 processed at 160x120),",
+        "frames/s: the core pipeline alone on the rendered scenes (320x240 processed at "
+        f"{_processed(320, 240)}),",
         "1 / the median step, on a shared machine, the settings one after another: rows that",
         "do about the same work (without the normal, without the vanishing-line cut) show",
         "the noise, which can reach a fifth; only large ratios between rows mean much. The",
