@@ -34,7 +34,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import av
@@ -348,6 +348,8 @@ class Row:
     key: str
     label: str
     rates: list[float]
+    cpu_ms: list[float] = field(default_factory=list)
+    """Per repeat: the process's CPU time per frame (every thread), in milliseconds."""
 
     @property
     def median(self) -> float:
@@ -355,16 +357,27 @@ class Row:
         return statistics.median(self.rates)
 
     @property
+    def cpu_ms_per_frame(self) -> float:
+        """Median CPU milliseconds per frame (nan when not measured)."""
+        return statistics.median(self.cpu_ms) if self.cpu_ms else math.nan
+
+    @property
+    def cores_busy(self) -> float:
+        """CPU time over wall time at the medians: how many cores the run kept busy."""
+        return self.cpu_ms_per_frame / self.ms_per_frame
+
+    @property
     def ms_per_frame(self) -> float:
         """Milliseconds per frame at the median rate."""
         return 1000.0 / self.median if self.median > 0 else math.inf
 
 
-def timed(fn: Callable[[], int]) -> float:
-    """Return frames/s of one call of fn (which returns the number of frames it handled)."""
-    started = time.perf_counter()
+def timed(fn: Callable[[], int]) -> tuple[float, float]:
+    """Return frames/s and CPU ms per frame of one call of fn (which returns its frames)."""
+    started, cpu = time.perf_counter(), time.process_time()
     frames = fn()
-    return frames / (time.perf_counter() - started)
+    wall_s, cpu_s = time.perf_counter() - started, time.process_time() - cpu
+    return frames / wall_s, 1000.0 * cpu_s / max(1, frames)
 
 
 def measure(
@@ -427,9 +440,13 @@ def measure(
     run_analyze(clip, out, ["--layers", "--max-frames", "5"])  # warm up imports and caches
     for k in range(repeats):
         for row, (_key, _label, fn) in zip(rows, configs, strict=True):
-            rate = timed(fn)
+            rate, cpu_ms = timed(fn)
             row.rates.append(rate)
-            log(f"repeat {k + 1}/{repeats}  {row.label.strip():55s} {rate:8.1f} frames/s")
+            row.cpu_ms.append(cpu_ms)
+            log(
+                f"repeat {k + 1}/{repeats}  {row.label.strip():55s} {rate:8.1f} frames/s "
+                f"{cpu_ms:6.1f} CPU ms/frame"
+            )
     return rows
 
 
@@ -517,13 +534,15 @@ def table(rows: list[Row]) -> str:
     """Return the Markdown table of the measurements."""
     by = {r.key: r.median for r in rows}
     lines = [
-        "| configuration | frames/s (median) | ms/frame | of decode+flow | runs (frames/s) |",
-        "|---|---:|---:|---:|---|",
+        "| configuration | frames/s (median) | ms/frame | CPU ms/frame | cores busy | "
+        "of decode+flow | runs (frames/s) |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         runs = ", ".join(f"{v:.0f}" for v in r.rates)
         lines.append(
             f"| {r.label.strip()} | {r.median:.1f} | {r.ms_per_frame:.2f} | "
+            f"{r.cpu_ms_per_frame:.2f} | {r.cores_busy:.2f} | "
             f"{r.median / by['flow']:.2f} | {runs} |"
         )
     return "\n".join(lines)
@@ -639,6 +658,11 @@ def report(
         "## Frames per second",
         "",
         table(rows),
+        "",
+        "CPU ms/frame: the process's CPU time (every thread, `time.process_time`) over the",
+        "frames, the median of the repeats; cores busy: CPU time over wall time. A run that",
+        "keeps every usable core busy is bound by its work per frame: more threads cannot",
+        "make it faster, only less work can (the flow's own threads included).",
         "",
         "![frames per second](benchmarks-speed.png)",
         "",

@@ -33,8 +33,13 @@ def test_speed_benchmark_writes_its_report(tmp_path: Path) -> None:
         "4/5",
         "| clip x10 | 120 |",
         "## Machine",
+        "| CPU ms/frame | cores busy |",
     ):
         assert needle in text
+    # every row has its CPU time per frame: a number, not nan
+    decode = next(line for line in text.splitlines() if line.startswith("| 1. decode only"))
+    cpu_ms = float(decode.split("|")[4])
+    assert cpu_ms > 0.0
     assert "| configuration |" in done.stdout
     chart = cv2.imread(str(out / "benchmarks-speed.png"))
     assert chart is not None and chart.shape[1] > 0
