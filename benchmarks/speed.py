@@ -674,7 +674,15 @@ def report(
     for name, value, target in ratios(rows):
         verdict = "met" if value >= target else "NOT met"
         parts.append(f"| {name} | {value:.2f} | >= {target:g} | {verdict} |")
+    keyed = {r.key: r for r in rows}
+    flow, three = keyed["flow"], keyed["csv_mcap"]
     parts += [
+        "",
+        f"CPU time per frame: decode + flow {flow.cpu_ms_per_frame:.1f} ms "
+        f"({flow.cores_busy:.2f} cores busy), analyze with CSV + MCAP "
+        f"{three.cpu_ms_per_frame:.1f} ms ({three.cores_busy:.2f} cores busy): the work "
+        f"outside the flow is {three.cpu_ms_per_frame - flow.cpu_ms_per_frame:.1f} ms of CPU "
+        "a frame. Where both runs keep the cores busy, 3/2 rises only with less of that work.",
         "",
         "The same ratios at each DIS preset, each against decode plus its own flow (the",
         "preset is the main cost of the whole run: a quality trade-off, see parameters.md):",

@@ -34,6 +34,7 @@ def test_speed_benchmark_writes_its_report(tmp_path: Path) -> None:
         "| clip x10 | 120 |",
         "## Machine",
         "| CPU ms/frame | cores busy |",
+        "CPU time per frame: decode + flow",
     ):
         assert needle in text
     # every row has its CPU time per frame: a number, not nan
