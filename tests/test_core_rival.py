@@ -139,8 +139,9 @@ def test_the_rival_is_told_from_the_nearest_floors_own_motion_not_from_a_comprom
     mixed, _ = planar_residual(matrix, samples.src[lower], samples.dst[lower])
     walls, _ = planar_residual(wall, samples.src[lower], samples.dst[lower])
     assert float(np.median(walls)) < 2.0 * float(np.median(mixed))
-    rival = _rival_fits(samples).against(compromise)
-    assert rival is not None
+    fits = _rival_fits(samples)
+    rival = fits.against(compromise)
+    assert rival is not None and np.array_equal(rival, fits.against(compromise))
     upper = samples.src[:, 1] < 60
     residual, _ = planar_residual(rival, samples.src[upper], samples.dst[upper])
     assert float(residual.max()) < 0.3  # the wall's motion
@@ -162,10 +163,7 @@ def test_driving_at_a_wall_the_floor_is_held_while_it_covers_15_to_20_percent(mo
     # judged against the ground's own residual (the compromise's), the wall is the ground again
     import vpcli.core.rival as rival_module
 
-    real = rival_module.RivalFits._nearest_floor
-    monkeypatch.setattr(
-        rival_module.RivalFits, "_nearest_floor", lambda self: (real(self)[0], math.inf)
-    )
+    monkeypatch.setattr(rival_module.RivalFits, "_nearest_residual", lambda self: math.inf)
     assert max(late()) < 0.45
 
 
@@ -290,8 +288,9 @@ def test_the_fits_above_the_region_are_made_once_for_every_ground(monkeypatch) -
     first = fits.against(_ground(floor, samples))
     again = fits.against(_ground(floor, samples, horizon=False))
     assert first is not None and again is not None and np.array_equal(first, again)
-    # the wall's fit and the nearest floor's (the region's lower half), judged against two grounds
-    assert len(calls) == 2
+    # the wall's fit, judged against two grounds; the nearest floor's own fit is not needed:
+    # the wall is clearly worse than this ground there already
+    assert len(calls) == 1
     # the samples the ground may grow onto: not the wall's, which the rival explains
     within = fits.apart_from(_ground(floor, samples), PARAMS.ground)
     assert within is not None

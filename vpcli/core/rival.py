@@ -102,7 +102,8 @@ class RivalFits:
         self._left = samples.trusted & (samples.src[:, 1] < region_top * shape[0])
         self._fits: list[F64] = []
         self._done = False
-        self._nearest: tuple[BoolArray, float] | None = None
+        self._lower: BoolArray | None = None
+        self._nearest: float | None = None
 
     def _fit(self, k: int) -> F64 | None:
         """Return the k-th fit above the region, made when first asked for (None: no more)."""
@@ -126,22 +127,27 @@ class RivalFits:
             self._left = left & ~(res < self.threshold_px)
         return self._fits[k] if k < len(self._fits) else None
 
-    def _nearest_floor(self) -> tuple[BoolArray, float]:
-        """Return the region's lower half (its trusted samples) and the median residual there
-        of a robust fit of those samples alone (inf: none), made when first asked for."""
-        if self._nearest is None:
+    def _nearest_floor(self) -> BoolArray:
+        """Return the trusted samples of the region's lower half (of the whole region when
+        that half has fewer than 8), worked out when first asked for."""
+        if self._lower is None:
             samples = self.samples
             region = samples.trusted & samples.region
             rows = samples.src[:, 1]
             lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - LOWER_SHARE))
-            if int(lower.sum()) >= 8:  # else the whole region
-                region = lower
-            src, dst = samples.src[region], samples.dst[region]
+            self._lower = lower if int(lower.sum()) >= 8 else region
+        return self._lower
+
+    def _nearest_residual(self) -> float:
+        """Return the median residual of a robust fit of the nearest floor's samples alone on
+        them (inf: no fit), made when first asked for: only a close call needs it."""
+        if self._nearest is None:
+            region = self._nearest_floor()
+            src, dst = self.samples.src[region], self.samples.dst[region]
             fit = fit_planar_motion(src, dst, self._drawing, threshold_px=self.threshold_px)
-            best = math.inf
+            self._nearest = math.inf
             if fit is not None:
-                best = float(np.median(planar_residual(fit.matrix, src, dst)[0]))
-            self._nearest = (region, best)
+                self._nearest = float(np.median(planar_residual(fit.matrix, src, dst)[0]))
         return self._nearest
 
     def against(self, ground_fit: Candidate) -> F64 | None:
@@ -149,15 +155,15 @@ class RivalFits:
 
         A fit that explains the region's lower half not clearly worse than the best planar
         motion there (DISTINCT_FACTOR), or that shares the ground's horizon, is the ground
-        again.
+        again. The best motion is the better of the ground and the nearest floor's own fit.
         """
         samples = self.samples
         if int((samples.trusted & samples.region).sum()) < 8:
             return None
-        region, best = self._nearest_floor()
+        region = self._nearest_floor()
         res, _ = planar_residual(ground_fit.fit.matrix, samples.src[region], samples.dst[region])
-        own = min(float(np.median(res)), best)
-        least = DISTINCT_FACTOR * own + self.margin_px * self.tolerance_scale
+        own = float(np.median(res))
+        margin = self.margin_px * self.tolerance_scale
         h, w = self.shape
         centre = ((w - 1) / 2.0, (h - 1) / 2.0)
         for k in range(TRIES):
@@ -165,9 +171,12 @@ class RivalFits:
             if fit is None:
                 return None
             rival_res, _ = planar_residual(fit, samples.src[region], samples.dst[region])
-            if float(np.median(rival_res)) >= least and not _same_horizon(
-                fit, ground_fit.horizon_row_px, centre, h
-            ):
+            rival = float(np.median(rival_res))
+            if _same_horizon(fit, ground_fit.horizon_row_px, centre, h):
+                continue
+            if rival >= DISTINCT_FACTOR * own + margin:
+                return fit  # clearly worse than the ground: than the best motion too
+            if rival >= DISTINCT_FACTOR * min(own, self._nearest_residual()) + margin:
                 return fit
         return None
 
