@@ -458,26 +458,28 @@ PAPER_LAW = {"control.spot_turn_deg": 180.0, "control.force_speed_gain": 0.0}
 def test_turning_away_from_a_pillar_that_has_left_the_view(
     overrides: dict[str, object], memory: bool, collides: bool
 ) -> None:
-    # pillar_corridor, seed 2, trial 44, 20 % errors: with the paper's law the robot stops
-    # 0.23 m from the pillar with the force behind it (R = Rm sin θ about 0), then drives
-    # off at full speed on a force of 0.2 into the pillar, now out of view at its side
-    # (collision at step 103); with the turn on the spot beyond 60 degrees it turns away
-    # on the spot instead (the scaling of T alone does not save it: collision at step 106).
-    # The side memory saves the paper's law too: it remembers the pillar's foot and turns
-    # away instead of the step into it. The trial as it was found: the untrusted patches
-    # enclosed by ground, labelled ground since, and the patches beyond the ground, since
-    # too, change its path (the paper's law then misses the pillar), so they are off here.
+    # pillar_corridor, seed 2, trial 24, 20 % errors: with the paper's law the robot turns
+    # slowly left at 0.38 m from the pillar, steps on the spot through five pairs without a
+    # plane, then drives off past it, the pillar now out of view at its left side (92
+    # degrees off its heading at the end), and touches it at step 182. With the turn on the
+    # spot beyond 60 degrees, with or without the scaling of T, it does not. The side
+    # memory saves the paper's law too: it remembers the pillar's foot and refuses the
+    # steps into it. Until 2026-12-24 this was trial 44 (a collision at step 103), whose
+    # path the rival's nearest-floor reference changed; the untrusted patches enclosed by
+    # ground and the patches beyond the ground are off here, as when that trial was found.
     from vpcli.sim.trials import run_trial
 
     root = Path(__file__).resolve().parents[1]
     env = load_map(root / "sample_data" / "maps" / "pillar_corridor.png")
-    sim = SimParams(steps=110, motion_error=0.2, plane_error=0.2, memory=memory)
+    sim = SimParams(steps=190, motion_error=0.2, plane_error=0.2, memory=memory)
     found = {"confidence.enclosed_share": 0.0, "plane.beyond_share": 0.0}
     params = sim_pipeline_params().with_overrides({**overrides, **found})
     result, records = run_trial(
-        env, sim, params, 44, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
+        env, sim, params, 24, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
     )
     assert result.collided is collides
+    if collides:
+        assert result.collision_step == 182
     # the refused steps are in the trajectory (trajectory.csv's refused column)
     assert any(r.refused for r in records) is memory
 
