@@ -213,6 +213,27 @@ def street(
 GLOSSY_LIGHTS = tuple(Light(x, y, 2.5) for x in (2.0, 4.0, 6.0, 8.0) for y in (2.5, 5.5))
 """Ceiling lights 2.5 m up over the 10 m room, mirrored by the glossy floor."""
 
+
+def held_out_wall(
+    name: str, camera: CameraParams, far_m: float, near_m: float, seed: int
+) -> SceneSpec:
+    """Return the wall drive at another camera and distances: held out, to check a choice."""
+    return SceneSpec(
+        name,
+        f"the wall drive with a camera {camera.height_m:g} m high, pitched "
+        f"{camera.pitch_deg:g} deg, focal {camera.focal_px:g} px, from {far_m:g} m to "
+        f"{near_m:g} m",
+        ((6.0, 0.0, 6.4, 10.0),),
+        camera=camera,
+        start=Pose(2.0, 3.8, 0.0),
+        approach_m=(far_m, near_m),
+        seed=seed,
+        score_turns=False,
+        new=True,
+        held_out=True,
+    )
+
+
 SPECS: tuple[SceneSpec, ...] = (
     SceneSpec("left", "box ahead-left, driving straight", ((4.2, 5.25, 4.8, 6.0),), seed=1),
     SceneSpec("right", "box ahead-right, driving straight", ((4.2, 4.0, 4.8, 4.75),), seed=2),
@@ -300,31 +321,11 @@ SPECS: tuple[SceneSpec, ...] = (
         score_turns=False,
         new=True,
     ),
-    SceneSpec(
-        "wall-drive-low",
-        "the wall drive with a camera 0.25 m high, pitched 15 deg, focal 260 px, from "
-        "2.5 m to 0.35 m",
-        ((6.0, 0.0, 6.4, 10.0),),
-        camera=CameraParams(height_m=0.25, pitch_deg=15.0, focal_px=260.0),
-        start=Pose(2.0, 3.8, 0.0),
-        approach_m=(2.5, 0.35),
-        seed=21,
-        score_turns=False,
-        new=True,
-        held_out=True,
+    held_out_wall(
+        "wall-drive-low", CameraParams(height_m=0.25, pitch_deg=15.0, focal_px=260.0), 2.5, 0.35, 21
     ),
-    SceneSpec(
-        "wall-drive-high",
-        "the wall drive with a camera 0.6 m high, pitched 40 deg, focal 320 px, from "
-        "1.8 m to 0.45 m",
-        ((6.0, 0.0, 6.4, 10.0),),
-        camera=CameraParams(height_m=0.6, pitch_deg=40.0, focal_px=320.0),
-        start=Pose(2.0, 3.8, 0.0),
-        approach_m=(1.8, 0.45),
-        seed=22,
-        score_turns=False,
-        new=True,
-        held_out=True,
+    held_out_wall(
+        "wall-drive-high", CameraParams(height_m=0.6, pitch_deg=40.0, focal_px=320.0), 1.8, 0.45, 22
     ),
     SceneSpec(
         "low-wide-glossy",
