@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import av
 import cv2
@@ -18,6 +21,17 @@ ROOT = Path(__file__).resolve().parents[1]
 """The project's root folder (tests never depend on the working folder)."""
 REALDATA = ROOT.parent / "shared" / "realdata"
 """The real clips and logs, ``../shared/realdata`` beside the project (tests skip without)."""
+
+
+def load_script(path: Path, name: str) -> ModuleType:
+    """Import a script (a benchmark, make_golden.py) as the module ``name``, registered in
+    ``sys.modules`` (its dataclasses need it)."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

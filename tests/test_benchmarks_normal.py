@@ -2,23 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import ROOT, load_script
 
 
 def load_benchmark() -> object:
-    spec = importlib.util.spec_from_file_location(
-        "normal_benchmark", ROOT / "benchmarks" / "normal.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["normal_benchmark"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script(ROOT / "benchmarks" / "normal.py", "normal_benchmark")
 
 
 def test_quick_run_writes_the_table_and_measures_the_pitch(tmp_path: Path) -> None:

@@ -2,29 +2,22 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import ROOT, load_script
 
 
-def load_script() -> object:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    spec = importlib.util.spec_from_file_location(
-        "wall_drive_overlay", ROOT / "benchmarks" / "wall_drive_overlay.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def load_overlay() -> object:
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # it imports quality.py beside it
+    return load_script(ROOT / "benchmarks" / "wall_drive_overlay.py", "wall_drive_overlay")
 
 
 def test_the_picture_shows_both_settings_at_the_chosen_frames(tmp_path: Path) -> None:
-    script = load_script()
+    script = load_overlay()
     assert script.main(["--out", str(tmp_path)]) == 0  # type: ignore[attr-defined]
     picture = cv2.imread(str(tmp_path / "method-wall-drive.png"))
     assert picture is not None and picture.shape[0] > 400 and picture.shape[1] > 1000

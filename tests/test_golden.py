@@ -6,25 +6,18 @@ it on purpose (``python sample_data/make_golden.py``; see docs/testing.md).
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 from pathlib import Path
 from types import ModuleType
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, load_script
 
 
 def _load_golden() -> ModuleType:
     """Import sample_data/make_golden.py (a script, not a package module)."""
-    spec = importlib.util.spec_from_file_location(
-        "make_golden", ROOT / "sample_data" / "make_golden.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(ROOT / "sample_data" / "make_golden.py", "make_golden")
 
 
 golden = _load_golden()

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -14,13 +12,12 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
+from tests.conftest import ROOT, load_script
 from vpcli.commands.iou_plot import figure_png, iou_figure
 from vpcli.core.metrics import FloorScore
 from vpcli.sim.loop import StepRecord
 from vpcli.sim.maps import Pose, load_map
 from vpcli.sim.plot import figure_bgr, path_figure
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def scores(n: int = 120, span_s: float = 11.9, *, lost: tuple[int, ...] = ()) -> list[FloorScore]:
@@ -171,14 +168,7 @@ def test_path_figure_renders_as_a_colour_image(room: object) -> None:
 
 
 def load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        f"bench_{name}", ROOT / "benchmarks" / f"{name}.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[f"bench_{name}"] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script(ROOT / "benchmarks" / f"{name}.py", f"bench_{name}")
 
 
 def test_quality_chart_has_labelled_axes_and_a_legend_entry_per_setting() -> None:
