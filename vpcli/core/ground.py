@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
+from vpcli.core.numeric import length, median
 from vpcli.core.plane import fit_planar_motion
 from vpcli.core.records import FloatArray, PlaneFit
 
@@ -114,13 +115,15 @@ def nominal_camera(shape: tuple[int, int]) -> F64:
 
 def planar_residual(matrix: F64, src: FloatArray, dst: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Return (|measured - planar| displacement, |planar| displacement) at sample points."""
-    pts = np.concatenate([src.astype(np.float64), np.ones((len(src), 1))], axis=1)
-    mapped = pts @ matrix.T
+    # per coordinate, in float64: a third of the cost of stacking the points for a product
+    (a, b, c), (d, e, f), (g, k, m) = np.asarray(matrix, np.float64).tolist()
+    x, y = src[:, 0].astype(np.float64), src[:, 1].astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        xy = mapped[:, :2] / mapped[:, 2:3]
-    planar = xy - src
-    res = np.hypot(*(dst - xy).T)
-    mag = np.hypot(*planar.T)
+        inv = np.divide(1.0, g * x + k * y + m)
+        px = (a * x + b * y + c) * inv
+        py = (d * x + e * y + f) * inv
+    res = length(dst[:, 0] - px, dst[:, 1] - py)
+    mag = length(px - x, py - y)
     return _float32(res, nan=np.inf), _float32(mag, nan=0.0)
 
 
@@ -220,7 +223,7 @@ def parallax_px(matrix: F64, camera: F64, rotation: F64, points: FloatArray) -> 
     at_infinity = camera @ rotation @ np.linalg.inv(camera)
     moved = _apply(matrix, points)
     turned = _apply(at_infinity, points)
-    out = np.hypot(*(moved - turned).T)
+    out = length(*(moved - turned).T)
     return np.asarray(np.nan_to_num(out, nan=0.0, posinf=0.0), np.float32)
 
 
@@ -291,7 +294,7 @@ def _evaluate(
     moving = mag
     if ground.translational_parallax and rotation is not None:
         moving = parallax_px(matrix, camera, rotation, samples.src)
-    region_flow = float(np.median(moving[in_region])) if bool(in_region.any()) else 0.0
+    region_flow = median(moving[in_region]) if bool(in_region.any()) else 0.0
     least = max(ground.min_parallax_px * scale, ground.min_parallax_rel * region_flow)
     telling = good & (moving >= least)
     top = connected_top(
@@ -302,7 +305,9 @@ def _evaluate(
         pts = samples.src[region]
         now, _ = planar_residual(matrix, pts, _apply(prior, pts))
         _, mag_prior = planar_residual(prior, pts, pts)
-        agrees = bool(np.median(now) < ground.continuity_tolerance_rel * np.median(mag_prior) + 1.0)
+        # compared in float32, the precision of the residuals
+        now_px, prior_px = np.float32(median(now)), np.float32(median(mag_prior))
+        agrees = bool(now_px < ground.continuity_tolerance_rel * prior_px + 1.0)
     row = None
     valid, reason = True, ""
     if ground.horizon:
@@ -333,7 +338,7 @@ def _evaluate(
         if tilt > most:
             valid, reason = False, f"normal {tilt:.0f} deg from the camera's down axis"
     fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
-    residual = float(np.median(res[region])) if n_region else math.inf
+    residual = median(res[region]) if n_region else math.inf
     return Candidate(
         fit,
         origin,
@@ -369,7 +374,7 @@ def _region_summary(
     row = None
     if ground.horizon:
         row = horizon_row(matrix, column_px=camera[0, 2], centre_row_px=camera[1, 2])
-    residual = float(np.median(res[region])) if n_region else math.inf
+    residual = median(res[region]) if n_region else math.inf
     fit = PlaneFit(matrix=matrix, model=plane.model, inlier_fraction=share)
     return Candidate(
         fit, "region", support, n_region, share, False, row, None, None, False, "", residual
@@ -393,7 +398,7 @@ def connected_top(rows_px: FloatArray, *, start_px: float, max_gap_rows: int = 2
     if len(supported) == 0:
         return None
     steps = np.diff(values)
-    step = float(np.median(steps)) if len(steps) else 1.0
+    step = median(steps) if len(steps) else 1.0
     top: float | None = None
     for row in sorted(supported, reverse=True):
         if row > start_px:

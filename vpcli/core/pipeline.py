@@ -32,6 +32,7 @@ from vpcli.core.ground import (
     region_mask,
     supported,
 )
+from vpcli.core.numeric import length, median
 from vpcli.core.plane import (
     clean_mask,
     dominant_plane,
@@ -334,7 +335,7 @@ class Pipeline:
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
             # applied after fill_unseen: rows beyond the ground's horizon leave the image too
-            row = float(np.median(self._horizons)) - p.ground.horizon_margin_px
+            row = median(self._horizons) - p.ground.horizon_margin_px
             cut = max(0, min(h - 1, math.ceil(row)))
         return PairStart(
             frame_index=frame_index,
@@ -370,7 +371,7 @@ class Pipeline:
         src, dst = grid_correspondences(sub, xs, ys)
         moved = np.linalg.norm(dst - src, axis=1) if len(src) else np.zeros(0, np.float32)
         threshold = p.plane.ransac_threshold_ratio * (
-            tol_px + p.plane.tolerance_rel * (float(np.median(moved)) if len(moved) else 0.0)
+            tol_px + p.plane.tolerance_rel * (median(moved) if len(moved) else 0.0)
         )
         return flow, check, src, dst, threshold
 
@@ -451,11 +452,7 @@ class Pipeline:
         on_idx = np.flatnonzero(plane)
         fraction = float(len(on_idx)) / plane.size
         sampled = on_idx[::7]
-        planar_px = (
-            float(np.median(np.hypot(ux.ravel()[sampled], uy.ravel()[sampled])))
-            if len(on_idx)
-            else 0.0
-        )
+        planar_px = median(length(ux.ravel()[sampled], uy.ravel()[sampled])) if len(on_idx) else 0.0
         if fraction < p.plane.min_fraction:
             return self._without_plane(
                 frame_index,
@@ -508,7 +505,7 @@ class Pipeline:
         """
         if cut <= 0 or not self._lines:
             return 0
-        return max(0, min(cut, math.floor(float(np.median(self._lines)))))
+        return max(0, min(cut, math.floor(median(self._lines))))
 
     def _camera_matrix(self, shape: tuple[int, int]) -> np.ndarray | None:
         """Return K of the processed frame, or None without intrinsics or for another size."""

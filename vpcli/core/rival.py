@@ -21,6 +21,7 @@ import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
 from vpcli.core.ground import Candidate, Samples, horizon_row, planar_residual
+from vpcli.core.numeric import length, median
 from vpcli.core.plane import fit_planar_motion, planar_flow_at
 from vpcli.core.records import FloatArray, ImageU8
 
@@ -147,7 +148,7 @@ class RivalFits:
             fit = fit_planar_motion(src, dst, self._drawing, threshold_px=self.threshold_px)
             self._nearest = math.inf
             if fit is not None:
-                self._nearest = float(np.median(planar_residual(fit.matrix, src, dst)[0]))
+                self._nearest = median(planar_residual(fit.matrix, src, dst)[0])
         return self._nearest
 
     def against(self, ground_fit: Candidate) -> F64 | None:
@@ -162,7 +163,7 @@ class RivalFits:
             return None
         region = self._nearest_floor()
         res, _ = planar_residual(ground_fit.fit.matrix, samples.src[region], samples.dst[region])
-        own = float(np.median(res))
+        own = median(res)
         margin = self.margin_px * self.tolerance_scale
         h, w = self.shape
         centre = ((w - 1) / 2.0, (h - 1) / 2.0)
@@ -171,7 +172,7 @@ class RivalFits:
             if fit is None:
                 return None
             rival_res, _ = planar_residual(fit, samples.src[region], samples.dst[region])
-            rival = float(np.median(rival_res))
+            rival = median(rival_res)
             if _same_horizon(fit, ground_fit.horizon_row_px, centre, h):
                 continue
             if rival >= DISTINCT_FACTOR * own + margin:
@@ -231,8 +232,8 @@ def cede_to_rival(
     rows = np.arange(0, h, f, dtype=np.float32)[:, None]
     vx, vy = planar_flow_at(rival, columns, rows)
     fx, fy = flow[::f, ::f, 0], flow[::f, ::f, 1]
-    ground_res = np.minimum(np.hypot(fx - ux, fy - uy), MAX_RESIDUAL_PX)
-    rival_res = np.minimum(np.hypot(fx - vx, fy - vy), MAX_RESIDUAL_PX)
+    ground_res = np.minimum(length(fx - ux, fy - uy), MAX_RESIDUAL_PX)
+    rival_res = np.minimum(length(fx - vx, fy - vy), MAX_RESIDUAL_PX)
     k = max(3, round(WINDOW_PX * tolerance_scale / f) | 1)
     if trusted is None:
         ground_mean = cv2.blur(ground_res, (k, k))
@@ -250,7 +251,7 @@ def cede_to_rival(
         & (plane_mask[::f, ::f] > 0)
         & (rival_mean < ground.rival_ratio * ground_mean)
         & (ground_mean - rival_mean > ground.rival_margin_px * tolerance_scale)
-        & (np.hypot(ux, uy) >= ground.min_parallax_px * tolerance_scale)
+        & (length(ux, uy) >= ground.min_parallax_px * tolerance_scale)
     )
     if not taken.any():
         return plane_mask
@@ -258,7 +259,7 @@ def cede_to_rival(
         _, labels, stats, _ = cv2.connectedComponentsWithStats(taken.view(np.uint8), connectivity=4)
         large = stats[:, cv2.CC_STAT_AREA] >= ground.rival_min_area * taken.size
         large[0] = False
-        taken = large[labels]
+        taken = large[np.asarray(labels)]
     if f > 1:
         taken = np.repeat(np.repeat(taken, f, axis=0), f, axis=1)[:h, :w]
     out: ImageU8 = plane_mask.copy()
