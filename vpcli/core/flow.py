@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 
 from vpcli.config import FlowParams
-from vpcli.core.numeric import length
 from vpcli.core.records import FloatArray, ImageU8
 
 _DIS_PRESETS = {
@@ -168,7 +167,7 @@ class GroundPrediction:
             dy += m[1][2]
             dy *= inv
             dy -= y
-        weight = length(dx, dy, out=inv)
+        weight = np.hypot(dx, dy, out=inv)
         if self.full_px <= self.start_px:
             weight = (weight > self.start_px).astype(np.float32)
         else:

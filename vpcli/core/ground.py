@@ -45,7 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
-from vpcli.core.numeric import length, median
+from vpcli.core.numeric import median
 from vpcli.core.plane import fit_planar_motion
 from vpcli.core.records import FloatArray, PlaneFit
 
@@ -122,8 +122,8 @@ def planar_residual(matrix: F64, src: FloatArray, dst: FloatArray) -> tuple[Floa
         inv = np.divide(1.0, g * x + k * y + m)
         px = (a * x + b * y + c) * inv
         py = (d * x + e * y + f) * inv
-    res = length(dst[:, 0] - px, dst[:, 1] - py)
-    mag = length(px - x, py - y)
+    res = np.hypot(dst[:, 0] - px, dst[:, 1] - py)
+    mag = np.hypot(px - x, py - y)
     return _float32(res, nan=np.inf), _float32(mag, nan=0.0)
 
 
@@ -223,7 +223,7 @@ def parallax_px(matrix: F64, camera: F64, rotation: F64, points: FloatArray) -> 
     at_infinity = camera @ rotation @ np.linalg.inv(camera)
     moved = _apply(matrix, points)
     turned = _apply(at_infinity, points)
-    out = length(*(moved - turned).T)
+    out = np.hypot(*(moved - turned).T)
     return np.asarray(np.nan_to_num(out, nan=0.0, posinf=0.0), np.float32)
 
 

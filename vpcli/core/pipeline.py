@@ -32,7 +32,7 @@ from vpcli.core.ground import (
     region_mask,
     supported,
 )
-from vpcli.core.numeric import length, median
+from vpcli.core.numeric import median
 from vpcli.core.plane import (
     clean_mask,
     dominant_plane,
@@ -452,7 +452,9 @@ class Pipeline:
         on_idx = np.flatnonzero(plane)
         fraction = float(len(on_idx)) / plane.size
         sampled = on_idx[::7]
-        planar_px = median(length(ux.ravel()[sampled], uy.ravel()[sampled])) if len(on_idx) else 0.0
+        planar_px = (
+            median(np.hypot(ux.ravel()[sampled], uy.ravel()[sampled])) if len(on_idx) else 0.0
+        )
         if fraction < p.plane.min_fraction:
             return self._without_plane(
                 frame_index,
