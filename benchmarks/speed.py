@@ -497,13 +497,31 @@ def machine() -> list[tuple[str, str]]:
     ]
 
 
+RATIOS = (
+    ("3/2  analyze CSV+MCAP / decode+flow", "csv_mcap", "flow", 0.7),
+    ("4/2  analyze all outputs / decode+flow", "all", "flow", 0.5),
+    ("4/5  analyze all outputs / baseline", "all", "baseline", 5.0),
+)
+"""The ratios the issue asks for: name, the faster-is-better row over the reference row,
+and the target."""
+
+
 def ratios(rows: list[Row]) -> list[tuple[str, float, float]]:
-    """Return (name, value, target) of the ratios the issue asks for."""
+    """Return (name, value, target) of the ratios the issue asks for, of the median rates."""
     by = {r.key: r.median for r in rows}
+    return [(name, by[top] / by[bottom], target) for name, top, bottom, target in RATIOS]
+
+
+def paired_ratios(rows: list[Row]) -> list[list[float]]:
+    """Return, per ratio of :data:`RATIOS`, its value in each repeat.
+
+    The rows of one repeat run one after the other (``measure``), so each repeat's ratio
+    compares two runs a few seconds apart: a machine whose speed drifts between repeats
+    moves both alike.
+    """
+    by = {r.key: r.rates for r in rows}
     return [
-        ("3/2  analyze CSV+MCAP / decode+flow", by["csv_mcap"] / by["flow"], 0.7),
-        ("4/2  analyze all outputs / decode+flow", by["all"] / by["flow"], 0.5),
-        ("4/5  analyze all outputs / baseline", by["all"] / by["baseline"], 5.0),
+        [a / b for a, b in zip(by[top], by[bottom], strict=True)] for _, top, bottom, _ in RATIOS
     ]
 
 
@@ -668,12 +686,22 @@ def report(
         "",
         "## Ratios",
         "",
-        "| ratio | measured | target | |",
-        "|---|---:|---:|---|",
+        "| ratio | of the medians | paired: median of the repeats | each repeat | target | |",
+        "|---|---:|---:|---|---:|---|",
     ]
-    for name, value, target in ratios(rows):
-        verdict = "met" if value >= target else "NOT met"
-        parts.append(f"| {name} | {value:.2f} | >= {target:g} | {verdict} |")
+    for (name, value, target), each in zip(ratios(rows), paired_ratios(rows), strict=True):
+        paired = statistics.median(each)
+        verdict = "met" if min(value, paired) >= target else "NOT met"
+        runs = ", ".join(f"{v:.2f}" for v in each)
+        parts.append(
+            f"| {name} | {value:.2f} | {paired:.2f} | {runs} | >= {target:g} | {verdict} |"
+        )
+    parts += [
+        "",
+        "Of the medians: the median rate of one row over that of the other. Paired: the",
+        "ratio within each repeat (its two runs a few seconds apart), then the median of",
+        "those. A target is met when both are at or above it.",
+    ]
     keyed = {r.key: r for r in rows}
     flow, three = keyed["flow"], keyed["csv_mcap"]
     parts += [

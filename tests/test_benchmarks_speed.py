@@ -9,7 +9,9 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
+import pytest
 
+from tests.conftest import load_script
 from vpcli.sources.video import GrayConverter
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
@@ -83,3 +85,27 @@ def test_batch_section_replaces_only_itself() -> None:
     again = speed_batch.splice(text, second)
     assert "old figures" not in again and again.count("new figures") == 1
     assert again.endswith(notes) and "core figures" in again
+
+
+def test_ratios_are_also_paired_within_each_repeat() -> None:
+    """Each repeat's ratio compares its own two runs; a target needs both estimates."""
+    speed = load_script(SCRIPT, "speed_bench_under_test")
+    rows = [
+        speed.Row("decode", "1. decode only", [700.0, 760.0, 720.0], [2.0, 2.0, 2.0]),
+        speed.Row("flow", "2. decode + default flow", [60.0, 80.0, 70.0], [30.0, 28.0, 29.0]),
+        speed.Row("csv_mcap", "3. vpcli analyze, CSV + MCAP", [40.0, 55.0, 50.0], [45.0] * 3),
+        speed.Row("all", "4. vpcli analyze, all outputs", [39.0, 54.0, 49.0], [46.0] * 3),
+        speed.Row("baseline", "5. baseline", [7.0, 8.0, 7.5], [150.0] * 3),
+    ]
+    paired = speed.paired_ratios(rows)
+    assert paired[0] == pytest.approx([40 / 60, 55 / 80, 50 / 70])
+    assert paired[2] == pytest.approx([39 / 7, 54 / 8, 49 / 7.5])
+    text = speed.report(
+        rows, [], frames=12, repeats=3, baseline_frames=None, command="speed.py", started=[]
+    )
+    # of the medians 50 / 70 = 0.71 is over the target, the paired median 0.69 is not
+    assert "| 3/2  analyze CSV+MCAP / decode+flow | 0.71 | 0.69 | 0.67, 0.69, 0.71 |" in text
+    line = next(row for row in text.splitlines() if row.startswith("| 3/2"))
+    assert line.endswith("| >= 0.7 | NOT met |")
+    line = next(row for row in text.splitlines() if row.startswith("| 4/5"))
+    assert line.endswith("| >= 5 | met |")
