@@ -9,8 +9,13 @@ from vpcli.sim.maps import Pose
 
 # processed at 160x120 and grown onto every sample (not ground.rival_first), where the
 # grown candidates near the wall are compromises; with rival_first the floor is held one
-# pair longer, to where the region's own fit is no longer the floor (IoU 0.44)
-AT_160 = {"frames.min_width_px": 160, "ground.rival_first": False}
+# pair longer, to where the region's own fit is no longer the floor (IoU 0.44); the nearest
+# floor's fit (ground.nearest_fallback, tests/test_core_nearest_fallback.py) is off
+AT_160 = {
+    "frames.min_width_px": 160,
+    "ground.rival_first": False,
+    "ground.nearest_fallback": False,
+}
 ON = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": True})
 OFF = PipelineParams().with_overrides({**AT_160, "ground.region_fallback": False})
 

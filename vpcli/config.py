@@ -372,6 +372,16 @@ class GroundParams(_Section):
         "in closed loop a few such pairs in front of a wall reversed the robot's turn on "
         "the spot (docs/method.md).",
     )
+    nearest_fallback: bool = param(
+        True,
+        "When no candidate is valid, try a fit of the nearest floor alone, not grown.",
+        doc="A robust fit of the ground region's lower half alone (the nearest floor), "
+        "scored like the others; not valid without translational parallax in the region "
+        "(a turn on the spot). With intrinsics, driving at a wall whose foot is inside the "
+        "region, every grown candidate and the region's own fit are compromises of floor "
+        "and wall, which the normal check rejects, while the lower half is still floor. "
+        "Without intrinsics the grown candidates stay valid (docs/method.md).",
+    )
     rival_ratio: float = param(
         0.6,
         "A pixel goes to the rival where its residual is under this share of the ground's.",

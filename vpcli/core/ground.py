@@ -529,7 +529,50 @@ def candidates(
         # which the normal check rejects, while the floor still fills the region
         local = evaluate(grow(region_fit, trusted & samples.region), "region-only")
         out.append(needs_parallax(local, plane, ground, tolerance_px))
+    if ground.nearest_fallback and region_fit is not None and not any(c.valid for c in out):
+        # the nearest floor alone, not grown: with the wall's foot inside the region, the
+        # region's own fit is a compromise too, while the lower half is still floor. Only a
+        # region fit that explains that half clearly worse than its own fit is one: a fit of
+        # half the region alone is poorly conditioned, and of a wall filling the view its
+        # normal can pass for the floor's
+        near = nearest_floor(samples)
+        src, dst = samples.src[near], samples.dst[near]
+        fit = fit_planar_motion(src, dst, plane, threshold_px=threshold_px)
+        if fit is not None:
+            own = median(planar_residual(fit.matrix, src, dst)[0])
+            compromise = median(planar_residual(region_fit, src, dst)[0])
+            if compromise >= NEAREST_FACTOR * own:
+                found = evaluate(fit.matrix, "nearest")
+                out.append(needs_parallax(found, plane, ground, tolerance_px))
     return out
+
+
+NEAREST_SHARE = 0.5
+"""The nearest floor: this lower share of the ground region's samples, by row.
+
+The rival is told from the ground there (core/rival.py), and a fit of it alone is the last
+candidate (``ground.nearest_fallback``). Driving at a wall whose foot is inside the region,
+the wall's samples there and the floor's near the foot fit the wall's motion: over the
+whole region the wall's residual fell below the rival's bound from a floor share of about
+24 %, and every fit of the whole region is a compromise of both planes (docs/method.md)."""
+
+
+NEAREST_FACTOR = 2.0
+"""The nearest floor's own fit is a candidate only where the region's fit explains the
+nearest floor at least this many times worse (median residuals). Chosen on the rendered wall
+drive and the synthetic approach of tests/test_core_nearest_fallback.py: where the fit
+helped, the region's was 5.6 to 6.9 times worse; on a wall filling the view 1.0 to 1.2
+times, and there a fit of half the region once had a normal that passed for the floor's.
+The held-out wall drives are the report (docs/method.md)."""
+
+
+def nearest_floor(samples: Samples) -> BoolArray:
+    """Return the trusted samples of the ground region's lower half (NEAREST_SHARE), or of the
+    whole region when that half has fewer than 8: the floor just ahead of the robot."""
+    region = samples.trusted & samples.region
+    rows = samples.src[:, 1]
+    lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - NEAREST_SHARE))
+    return lower if int(lower.sum()) >= 8 else region
 
 
 def needs_parallax(

@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
-from vpcli.core.ground import Candidate, Samples, horizon_row, planar_residual
+from vpcli.core.ground import Candidate, Samples, horizon_row, nearest_floor, planar_residual
 from vpcli.core.numeric import median
 from vpcli.core.plane import fit_planar_motion, planar_flow_at
 from vpcli.core.records import FloatArray, ImageU8
@@ -41,12 +41,6 @@ fit's, and against it the wall was the ground again from a floor share of 19 % (
 Against the compromise the factor was 2, with 0.3 px instead of the margin: a fixed floor that
 grew with nothing while the flow shrank near the wall."""
 
-LOWER_SHARE = 0.5
-"""The rival is told from the ground on this lower share of the region's samples (by row),
-the nearest floor: driving at a wall whose foot is inside the region, the wall's samples
-there and the floor's near the foot fit the wall's motion, and its median residual over the
-whole region fell below that bound from a floor share of about 24 % (a compromise of both
-planes then explained the whole view; docs/method.md)."""
 
 HORIZON_APART = 0.25
 """A rival whose horizon is within this share of the height of the ground's is the far
@@ -132,11 +126,7 @@ class RivalFits:
         """Return the trusted samples of the region's lower half (of the whole region when
         that half has fewer than 8), worked out when first asked for."""
         if self._lower is None:
-            samples = self.samples
-            region = samples.trusted & samples.region
-            rows = samples.src[:, 1]
-            lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - LOWER_SHARE))
-            self._lower = lower if int(lower.sum()) >= 8 else region
+            self._lower = nearest_floor(self.samples)
         return self._lower
 
     def _nearest_residual(self) -> float:
