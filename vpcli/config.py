@@ -377,7 +377,9 @@ class GroundParams(_Section):
         "When no candidate is valid, try a fit of the nearest floor alone, not grown.",
         doc="A robust fit of the ground region's lower half alone (the nearest floor), "
         "scored like the others; not valid without translational parallax in the region "
-        "(a turn on the spot). With intrinsics, driving at a wall whose foot is inside the "
+        "(a turn on the spot); tried only where the region's own fit explains that half at "
+        "least twice worse than the half's own fit (a fit of half the region is poorly "
+        "conditioned). With intrinsics, driving at a wall whose foot is inside the "
         "region, every grown candidate and the region's own fit are compromises of floor "
         "and wall, which the normal check rejects, while the lower half is still floor. "
         "Without intrinsics the grown candidates stay valid (docs/method.md).",
