@@ -536,13 +536,14 @@ def candidates(
         # half the region alone is poorly conditioned, and of a wall filling the view its
         # normal can pass for the floor's
         near = nearest_floor(samples)
-        src, dst = samples.src[near], samples.dst[near]
-        fit = fit_planar_motion(src, dst, plane, threshold_px=threshold_px)
-        if fit is not None:
-            own = median(planar_residual(fit.matrix, src, dst)[0])
-            compromise = median(planar_residual(region_fit, src, dst)[0])
+        nearest = fit_alone(samples, near, plane, threshold_px=threshold_px)
+        if nearest is not None:
+            matrix, own = nearest
+            compromise = median(
+                planar_residual(region_fit, samples.src[near], samples.dst[near])[0]
+            )
             if compromise >= NEAREST_FACTOR * own:
-                found = evaluate(fit.matrix, "nearest")
+                found = evaluate(matrix, "nearest")
                 out.append(needs_parallax(found, plane, ground, tolerance_px))
     return out
 
@@ -573,6 +574,18 @@ def nearest_floor(samples: Samples) -> BoolArray:
     rows = samples.src[:, 1]
     lower = region & (rows >= np.quantile(rows[samples.region], 1.0 - NEAREST_SHARE))
     return lower if int(lower.sum()) >= 8 else region
+
+
+def fit_alone(
+    samples: Samples, chosen: BoolArray, plane: PlaneParams, *, threshold_px: float
+) -> tuple[F64, float] | None:
+    """Return a robust fit of the chosen samples alone and its median residual on them (None:
+    no fit)."""
+    src, dst = samples.src[chosen], samples.dst[chosen]
+    fit = fit_planar_motion(src, dst, plane, threshold_px=threshold_px)
+    if fit is None:
+        return None
+    return fit.matrix, median(planar_residual(fit.matrix, src, dst)[0])
 
 
 def needs_parallax(

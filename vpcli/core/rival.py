@@ -20,7 +20,14 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
-from vpcli.core.ground import Candidate, Samples, horizon_row, nearest_floor, planar_residual
+from vpcli.core.ground import (
+    Candidate,
+    Samples,
+    fit_alone,
+    horizon_row,
+    nearest_floor,
+    planar_residual,
+)
 from vpcli.core.numeric import median
 from vpcli.core.plane import fit_planar_motion, planar_flow_at
 from vpcli.core.records import FloatArray, ImageU8
@@ -133,12 +140,10 @@ class RivalFits:
         """Return the median residual of a robust fit of the nearest floor's samples alone on
         them (inf: no fit), made when first asked for: only a close call needs it."""
         if self._nearest is None:
-            region = self._nearest_floor()
-            src, dst = self.samples.src[region], self.samples.dst[region]
-            fit = fit_planar_motion(src, dst, self._drawing, threshold_px=self.threshold_px)
-            self._nearest = math.inf
-            if fit is not None:
-                self._nearest = median(planar_residual(fit.matrix, src, dst)[0])
+            nearest = fit_alone(
+                self.samples, self._nearest_floor(), self._drawing, threshold_px=self.threshold_px
+            )
+            self._nearest = math.inf if nearest is None else nearest[1]
         return self._nearest
 
     def against(self, ground_fit: Candidate) -> F64 | None:
