@@ -126,6 +126,18 @@ class FlowParams(_Section):
         low=0.0,
         high=1e3,
     )
+    prewarp_lag_pairs: int = param(
+        2,
+        "The prewarp is by the ground chosen this many pairs before (1: the last pair's).",
+        doc="With 2, a pair's flow is measured while the ground of the pair before it is "
+        "still being chosen, in another thread: the two cores are kept busy, at the cost of "
+        "a prediction one pair older (the flow is composed back, so only its accuracy "
+        "depends on it). With 1, each pair waits for the last one's ground (the method "
+        "before this parameter); see [benchmarks-speed.md](benchmarks-speed.md). The "
+        "outputs do not depend on the threads: `Pipeline.step` gives the same.",
+        low=1,
+        high=2,
+    )
     remeasure: bool = param(
         True,
         "A pair without a ground and without a prediction is measured again, warped by its "

@@ -16,7 +16,7 @@ from types import FrameType
 from typing import Any, Protocol
 
 from vpcli.core.diagnosis import diagnose
-from vpcli.core.pipeline import PairStart, Pipeline
+from vpcli.core.pipeline import MeasuredPair, PairStart, Pipeline
 from vpcli.core.records import FrameResult, Reason, Status
 from vpcli.errors import Interrupted, VpcliError
 from vpcli.sources.base import Frame, SourceStats
@@ -130,10 +130,10 @@ _END = object()
 class Finisher:
     """Finishes begun pairs and writes them to the sinks, in order, in a thread of its own.
 
-    The main thread begins the next pair (decode, flow, ground) while this one finishes the
-    last (dominant plane, potential, command) and writes it: the outputs are the same as
-    with ``Pipeline.step``, and both cores are used. An error of the thread is raised in
-    the main thread by the next :meth:`put` or by :meth:`close`.
+    The other threads measure and choose the next pairs (decode, flow, ground) while this
+    one finishes the last (dominant plane, potential, command) and writes it: the outputs
+    are the same as with ``Pipeline.step``, and both cores are used. An error of the thread
+    is raised in the main thread by the next :meth:`put` or by :meth:`close`.
     """
 
     def __init__(
@@ -180,6 +180,98 @@ class Finisher:
         A KeyboardInterrupt while waiting drops what is still queued, waits for the pair
         being written (the sinks must not be closed under it) and is raised again.
         """
+        self._discard = self._discard or discard
+        interrupted = False
+        while self._thread.is_alive():
+            try:
+                self._queue.put(_END)
+                self._thread.join()
+            except KeyboardInterrupt:
+                self._discard, interrupted = True, True
+        if interrupted:
+            raise KeyboardInterrupt
+        return self._error
+
+
+CHOOSE_QUEUE_PAIRS = 1
+"""Measured pairs waiting for the choosing thread at most."""
+
+WAIT_STEP_S = 0.1
+"""How often a wait for the choosing thread looks for a signal."""
+
+
+class Chooser:
+    """Chooses the ground of measured pairs, in order, in a thread of its own, and hands them
+    to the finisher.
+
+    The main thread measures the next pair (decode, flow) while this one chooses the ground
+    of the last: ``Pipeline.chosen_needed`` says how far it may run ahead, so the outputs are
+    the same as with ``Pipeline.step``. An error of the thread (or of the finisher it hands
+    to) is raised in the main thread by the next :meth:`put`, :meth:`wait` or by
+    :meth:`close`.
+    """
+
+    def __init__(self, pipeline: Pipeline, finisher: Finisher) -> None:
+        self._pipeline = pipeline
+        self._finisher = finisher
+        self._queue: queue.Queue[object] = queue.Queue(CHOOSE_QUEUE_PAIRS)
+        self._chosen = 0
+        self._changed = threading.Condition()
+        self._error: BaseException | None = None
+        self._discard = False
+        self._thread = threading.Thread(target=self._work, name="vpcli-choose", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        """Choose each pair and hand it on until the end mark; after an error, only count."""
+        while True:
+            item = self._queue.get()
+            if item is _END:
+                return
+            start = None
+            if self._error is None and not self._discard:
+                try:
+                    assert isinstance(item, MeasuredPair)
+                    start = self._pipeline.choose(item)
+                except BaseException as exc:  # raised in the main thread
+                    self._error = exc
+            with self._changed:  # the next frame may be measured before this pair is queued
+                self._chosen += 1
+                self._changed.notify_all()
+            if start is not None:
+                try:
+                    self._finisher.put(start)
+                except BaseException as exc:
+                    self._error = exc
+
+    def wait(self, count: int) -> None:
+        """Wait until this many pairs are chosen; raise the thread's error."""
+        with self._changed:
+            while self._chosen < count and self._error is None and self._thread.is_alive():
+                self._changed.wait(WAIT_STEP_S)
+        if self._error is not None:
+            raise self._error
+
+    def wait_for(self, pipeline: Pipeline) -> None:
+        """Wait until the pipeline's next frame can be measured (``chosen_needed``, asked
+        again after each wait: a chosen pair without a ground needs the next one)."""
+        needed = pipeline.chosen_needed()
+        while True:
+            self.wait(needed)
+            again = pipeline.chosen_needed()
+            if again <= needed:
+                return
+            needed = again
+
+    def put(self, measured: MeasuredPair) -> None:
+        """Queue a measured pair (waits while the queue is full); raise the thread's error."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put(measured)
+
+    def close(self, *, discard: bool = False) -> BaseException | None:
+        """Choose what is queued (or drop it with ``discard``), stop; return the thread's
+        error. The finisher is left to the caller."""
         self._discard = self._discard or discard
         interrupted = False
         while self._thread.is_alive():
@@ -240,6 +332,16 @@ def run_analysis(
         for sink in sinks:
             stack.enter_context(sink)
         finisher = Finisher(pipeline, sinks, written)
+        chooser = Chooser(pipeline, finisher)
+
+        def close(*, discard: bool = False) -> BaseException | None:
+            """Close the chooser, then the finisher; return the first error of the two."""
+            try:
+                chosen = chooser.close(discard=discard)
+            finally:
+                finished = finisher.close(discard=discard)
+            return chosen if chosen is not None else finished
+
         try:
             try:
                 for frame in frames:
@@ -252,24 +354,25 @@ def run_analysis(
                             "frame %d: the frame size changed; the pipeline restarts", frame.index
                         )
                     last_shape = frame.image.shape
-                    start = pipeline.begin(
+                    chooser.wait_for(pipeline)
+                    measured = pipeline.measure(
                         frame.image, frame_index=frame.index, timestamp_ns=frame.timestamp_ns
                     )
                     summary.last_timestamp_ns = frame.timestamp_ns
-                    if start is not None:
-                        finisher.put(start)
+                    if measured is not None:
+                        chooser.put(measured)
                     if on_frame is not None:
                         on_frame(frame)
                     if stop is not None and stop.signal_name is not None:
                         error = stop.error()
                         break
             except KeyboardInterrupt:  # a second SIGINT: stop at once
-                finisher.close(discard=True)
+                close(discard=True)
                 raise
             except BaseException:  # what was analysed before a source error is written
-                finisher.close()
+                close()
                 raise
-            failed = finisher.close()
+            failed = close()
             if failed is not None:
                 raise failed
         except KeyboardInterrupt:

@@ -70,11 +70,41 @@ GUESS_MOST_SHARE = 0.5
 share of the width (and sends none to infinity): a poorly supported fit can be wild, and a
 flow warped by it follows it (``flow.remeasure``)."""
 
+_NOT_CHOSEN = object()
+"""The ground of a pair not chosen yet."""
+
 HORIZON_FRAMES = 5
 """The ground's horizon is the median of its estimates in the last this many frames."""
 
 PlaneHook = Callable[[ImageU8], ImageU8]
 """Called with the dominant plane before the potential is computed; returns the plane to use."""
+
+
+@dataclass(frozen=True)
+class MeasuredPair:
+    """A frame pair whose flow is measured (``Pipeline.measure``): what ``choose`` needs."""
+
+    sequence: int
+    """Pairs measured before this one since the pipeline was made."""
+    first: bool
+    """The first pair since the pipeline (re)started: the ground's state starts afresh."""
+    frame_index: int
+    timestamp_ns: int
+    cur: ImageU8
+    a: ImageU8
+    """The frame the flow starts from (``cur`` for the backward flow)."""
+    b: ImageU8
+    """The frame the flow goes to (``prev`` for the backward flow), not prewarped."""
+    predicted: GroundPrediction | None
+    """The ground's motion b was prewarped by (``flow.prewarp_lag_pairs`` before), or None."""
+    flow: FloatArray
+    check: FlowCheck | None
+    src: FloatArray
+    """(N, 2) the sampling grid's pixels of a."""
+    dst: FloatArray
+    """(N, 2) where they are in b (not prewarped)."""
+    threshold_px: float
+    """The robust fits' threshold."""
 
 
 @dataclass(frozen=True)
@@ -184,6 +214,9 @@ class Pipeline:
                 processed = processed.undistorted()
             self.intrinsics = processed
         self._flow: FlowEstimator = make_flow(params.flow)
+        self._flow_again: FlowEstimator | None = None
+        """The estimator of ``choose``'s second measurement, which may run beside
+        ``measure`` in another thread (an estimator keeps buffers of its own)."""
         self._prev: ImageU8 | None = None
         self._input_shape: tuple[int, int] | None = None
         self._coords: tuple[FloatArray, FloatArray] | None = None
@@ -194,15 +227,64 @@ class Pipeline:
         self._horizons: list[float] = []
         self._lines: list[float] = []
         """The ground's vanishing-line rows in the last frames (inside the image only)."""
+        self._measured = 0
+        """Pairs measured so far (the next pair's sequence number)."""
+        self._restart = True
+        """The next pair measured is the first since a (re)start."""
+        self._first_sequence = 0
+        """The sequence number of the first pair since the last (re)start."""
+        self._grounds: dict[int, np.ndarray | None] = {}
+        """The ground chosen per pair sequence number (None: none), the last few pairs."""
 
     def reset(self) -> None:
-        """Forget the previous frame: the next frame starts a new pair."""
+        """Forget the previous frame: the next frame starts a new pair, the ground afresh."""
         self._prev = None
         self._input_shape = None
-        self._prior = None
-        self._misses = 0
-        self._horizons = []
-        self._lines = []
+        self._restart = True
+
+    @property
+    def measured_pairs(self) -> int:
+        """Return how many pairs were measured so far."""
+        return self._measured
+
+    def chosen_needed(self) -> int:
+        """Return how many pairs must be chosen before the next frame can be measured.
+
+        The next pair is prewarped by the ground of the pair ``flow.prewarp_lag_pairs``
+        before it, or, when that one has none, by the last pair's (see :meth:`_prewarp_by`).
+        Ask again after the wait: once the earlier pair is chosen, the answer may grow by
+        one. 0: no ground is needed (no prewarp, or the next pair starts afresh).
+        """
+        p = self.params
+        if not p.flow.prewarp or p.ground.select == "largest" or self._restart:
+            return 0
+        needed = 0
+        for k in self._prewarp_pairs(self._measured):
+            needed = k + 1
+            if self._grounds.get(k, _NOT_CHOSEN) is not None:
+                break  # not chosen yet (wait for it), or a ground to prewarp by
+        return needed
+
+    def _prewarp_pairs(self, sequence: int) -> list[int]:
+        """Return the pairs whose ground a pair may be prewarped by, in the order tried."""
+        lag = self.params.flow.prewarp_lag_pairs
+        tried = [sequence - lag] if lag > 1 else []
+        return [k for k in [*tried, sequence - 1] if k >= self._first_sequence]
+
+    def _prewarp_by(self, sequence: int) -> np.ndarray | None:
+        """Return the ground a pair is prewarped by: that of the pair ``flow.prewarp_lag_pairs``
+        before it, else the last pair's; None when neither has one."""
+        for k in self._prewarp_pairs(sequence):
+            ground = self._grounds.get(k, _NOT_CHOSEN)
+            if ground is _NOT_CHOSEN:
+                raise RuntimeError(
+                    f"pair {sequence} is measured before the ground of pair {k} is chosen "
+                    "(Pipeline.chosen_needed)"
+                )
+            if ground is not None:
+                assert isinstance(ground, np.ndarray)
+                return ground
+        return None
 
     def scale_for(self, width_px: int) -> float:
         """Return the processing scale of a frame (after the ROI) of this width.
@@ -249,12 +331,25 @@ class Pipeline:
         return None if start is None else self.finish(start, plane_hook)
 
     def begin(self, image: np.ndarray, *, frame_index: int, timestamp_ns: int) -> PairStart | None:
-        """Add a frame and choose the ground of the pair it ends; None for a first frame.
+        """Add a frame, measure and choose the ground of the pair it ends; None for a first
+        frame.
 
-        The first half of :meth:`step`: ``finish`` the returned pair for its result. Only
-        this half changes the pipeline's state (the previous frame, the ground's prior and
-        horizon), so the next frame may begin while the previous pair is finished
-        elsewhere, e.g. in another thread; ``step`` is ``finish(begin(...))``.
+        The first half of :meth:`step` (``choose(measure(...))``): ``finish`` the returned
+        pair for its result. ``finish`` reads nothing that this half changes, so the next
+        frame may begin while the previous pair is finished elsewhere, e.g. in another thread.
+        """
+        measured = self.measure(image, frame_index=frame_index, timestamp_ns=timestamp_ns)
+        return None if measured is None else self.choose(measured)
+
+    def measure(
+        self, image: np.ndarray, *, frame_index: int, timestamp_ns: int
+    ) -> MeasuredPair | None:
+        """Add a frame and measure the flow of the pair it ends; None for a first frame.
+
+        A frame whose size differs from the previous one restarts the pipeline. Needs the
+        ground of the pair ``flow.prewarp_lag_pairs`` before (:meth:`chosen_needed`): with 2,
+        the next frame may be measured while the last pair is chosen in another thread, since
+        ``choose`` reads and changes nothing that this half does.
         """
         gray = to_gray(image)
         shape = (gray.shape[0], gray.shape[1])
@@ -267,13 +362,14 @@ class Pipeline:
             self.too_small += 1
             self.reset()
             return None
+        if self._input_shape != shape:
+            self.reset()
         prev = self._prev
-        restart = self._input_shape != shape
         self._prev = cur
         self._input_shape = shape
-        if prev is None or restart:
+        if prev is None:
             return None
-        return self._start_pair(prev, cur, frame_index, timestamp_ns)
+        return self._measure_pair(prev, cur, frame_index, timestamp_ns)
 
     def _pixel_coords(self, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
         """Return cached pixel x (1, W) and y (H, 1) coordinates, which broadcast to a shape."""
@@ -284,28 +380,61 @@ class Pipeline:
             self._coords = (xs, ys)
         return self._coords
 
-    def _start_pair(
+    def _measure_pair(
         self, prev: ImageU8, cur: ImageU8, frame_index: int, timestamp_ns: int
-    ) -> PairStart:
-        """Run the first half of the method on one processed frame pair: flow and ground."""
+    ) -> MeasuredPair:
+        """Measure one processed frame pair: the flow (prewarped by an earlier ground), its
+        check and the grid's correspondences."""
         p = self.params
+        sequence, first = self._measured, self._restart
+        if first:
+            self._first_sequence = sequence
+        self._measured, self._restart = sequence + 1, False
         # backward: flow from t to t-1, so the plane test happens at the pixels of frame t
         # (every pixel of t has a source in t-1 under forward motion); see refine.py
         backward = p.flow.direction == "backward"
         a, b = (cur, prev) if backward else (prev, cur)
-        h, w = cur.shape
+        scale = self._tolerance_scale(cur.shape[1])
+        predicted = None
+        if p.flow.prewarp and p.ground.select != "largest":
+            ground = self._prewarp_by(sequence)
+            if ground is not None:
+                start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
+                predicted = GroundPrediction(ground, start, full)
+        tol_px = p.plane.tolerance_px * scale
+        flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px, self._flow)
+        return MeasuredPair(
+            sequence=sequence,
+            first=first,
+            frame_index=frame_index,
+            timestamp_ns=timestamp_ns,
+            cur=cur,
+            a=a,
+            b=b,
+            predicted=predicted,
+            flow=flow,
+            check=check,
+            src=src,
+            dst=dst,
+            threshold_px=threshold,
+        )
+
+    def choose(self, measured: MeasuredPair) -> PairStart:
+        """Choose the ground of a measured pair (the pairs in the order they were measured).
+
+        Changes only the ground's state (its prior, horizon and the grounds the prewarp
+        reads), so it may run beside :meth:`measure` and :meth:`finish` in other threads.
+        """
+        p = self.params
+        m = measured
+        if m.first:
+            self._prior, self._misses, self._horizons, self._lines = None, 0, [], []
+        a, b, predicted = m.a, m.b, m.predicted
+        flow, check, src, dst, threshold = m.flow, m.check, m.src, m.dst, m.threshold_px
+        h, w = m.cur.shape
         scale = self._tolerance_scale(w)
         tol_px = p.plane.tolerance_px * scale
-        predicted = None
         start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
-        if (
-            p.flow.prewarp
-            and p.ground.select != "largest"
-            and self._prior is not None
-            and self._misses == 0
-        ):
-            predicted = GroundPrediction(self._prior, start, full)
-        flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
         chosen: Candidate | None = None
         rival_from = None
         if p.ground.select == "largest":
@@ -324,7 +453,11 @@ class Pipeline:
                 # measured again, the second frame prewarped by the best (not good enough) guess
                 self._prior, self._misses, self._horizons, self._lines = state
                 predicted = GroundPrediction(guess.fit.matrix, start, full)
-                flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px)
+                if self._flow_again is None:
+                    self._flow_again = make_flow(p.flow)
+                flow, check, src, dst, threshold = self._measure(
+                    a, b, predicted, tol_px, self._flow_again
+                )
                 # a flow warped by a guess is drawn to it: a ground needs parallax here too
                 chosen, rivals, _ = self._choose_ground(
                     src, dst, check, (h, w), tol_px, threshold, parallax_needed=True
@@ -332,15 +465,18 @@ class Pipeline:
             fit = chosen.fit if chosen is not None else None
             if chosen is not None and rivals is not None:
                 rival_from = (rivals, chosen)
+        self._grounds[m.sequence] = None if chosen is None else chosen.fit.matrix
+        # the pair measured beside this one reads the ground lag pairs before it, not older
+        self._grounds.pop(m.sequence - p.flow.prewarp_lag_pairs - 1, None)
         cut = 0
         if chosen is not None and p.ground.horizon and self._horizons:
             # applied after fill_unseen: rows beyond the ground's horizon leave the image too
             row = median(self._horizons) - p.ground.horizon_margin_px
             cut = max(0, min(h - 1, math.ceil(row)))
         return PairStart(
-            frame_index=frame_index,
-            timestamp_ns=timestamp_ns,
-            cur=cur,
+            frame_index=m.frame_index,
+            timestamp_ns=m.timestamp_ns,
+            cur=m.cur,
             a=a,
             b=b,
             flow=flow,
@@ -354,15 +490,20 @@ class Pipeline:
         )
 
     def _measure(
-        self, a: ImageU8, b: ImageU8, predicted: GroundPrediction | None, tol_px: float
+        self,
+        a: ImageU8,
+        b: ImageU8,
+        predicted: GroundPrediction | None,
+        tol_px: float,
+        estimator: FlowEstimator,
     ) -> tuple[FloatArray, FlowCheck | None, FloatArray, FloatArray, float]:
         """Return the flow from a to b (prewarped by ``predicted``), its check, the grid's
         correspondences (the whole motion) and the robust fits' threshold."""
         p = self.params
         h, w = a.shape
         seen_b = b if predicted is None else predicted.warp(b)
-        flow = self._flow(a, seen_b)
-        check = self._flow_check(a, seen_b, flow)
+        flow = estimator(a, seen_b)
+        check = self._flow_check(a, seen_b, flow, estimator)
         step = p.plane.fit_step_px
         xs, ys = grid_points((h, w), step_px=step)
         sub = grid_flow(flow, step_px=step)
@@ -533,14 +674,16 @@ class Pipeline:
         ref = self.params.plane.tolerance_ref_width_px
         return width_px / ref if ref > 0 else 1.0
 
-    def _flow_check(self, a: ImageU8, b: ImageU8, flow: FloatArray) -> FlowCheck | None:
+    def _flow_check(
+        self, a: ImageU8, b: ImageU8, flow: FloatArray, estimator: FlowEstimator
+    ) -> FlowCheck | None:
         """Return the confidence test of the flow from a to b, or None when it is off."""
         c = self.params.confidence
         if not c.fb_check and c.texture_min <= 0.0:
             return None
         return FlowCheck(
             flow=flow,
-            reverse=self._flow(b, a) if c.fb_check else None,
+            reverse=estimator(b, a) if c.fb_check else None,
             texture=texture_strength(a) if c.texture_min > 0.0 else None,
             fb_tolerance_px=c.fb_tolerance_px * self._tolerance_scale(a.shape[1]),
             fb_tolerance_rel=c.fb_tolerance_rel,
