@@ -102,3 +102,61 @@ def test_composing_on_the_sampling_grid_gives_the_whole_flow_there() -> None:
         )
         assert np.array_equal(on_grid, grid_flow(whole, step_px=step))
     assert not np.array_equal(whole, residual)  # the prediction moved the flow
+
+
+def _reference_weight(dx: np.ndarray, dy: np.ndarray, start: float, full: float) -> np.ndarray:
+    """The share of the motion applied, as first written: the length of every point."""
+    weight = np.hypot(dx, dy)
+    weight -= np.float32(start)
+    weight *= np.float32(1.0 / (full - start))
+    np.clip(weight, 0.0, 1.0, out=weight)
+    return weight
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Return whether two float32 arrays hold the same bits (NaN and signed zeros included)."""
+    return a.shape == b.shape and np.array_equal(a.view(np.uint32), b.view(np.uint32))
+
+
+def test_the_share_of_the_motion_is_the_lengths_own_bit_for_bit() -> None:
+    """At the ends of the ramp to the last float, far off it, and at inf and NaN."""
+    rng = np.random.default_rng(3)
+    for start, full in [(1.0, 3.0), (0.5, 1.5), (0.0, 2.0), (2.0, 6.0)]:
+        n = 20_000
+        angle = rng.uniform(0, 2 * np.pi, n)
+        ends = np.float32([start, full])[rng.integers(0, 2, n)]
+        # lengths at the ramp's ends, a few floats either side, and anywhere from 0 to 2 full
+        near = np.nextafter(ends, np.float32(np.inf) * rng.choice([-1, 1], n))
+        length = np.concatenate(
+            [ends, near, rng.uniform(0, 2 * full, n).astype(np.float32)]
+        ).astype(np.float32)
+        angle = np.concatenate([angle, angle, angle])
+        dx = (length * np.cos(angle)).astype(np.float32)
+        dy = (length * np.sin(angle)).astype(np.float32)
+        dx = np.concatenate([dx, np.float32([np.inf, -np.inf, np.nan, 0.0, -0.0, 3e38, 1e-40])])
+        dy = np.concatenate([dy, np.float32([np.nan, 1.0, 1.0, -0.0, 0.0, 3e38, 0.0])])
+        got = GroundPrediction(np.eye(3), start, full)._weight(dx, dy, np.empty_like(dx))
+        with np.errstate(over="ignore", invalid="ignore"):
+            want = _reference_weight(dx, dy, start, full)
+        assert _same_bits(got, want), (start, full)
+        assert np.count_nonzero((want > 0) & (want < 1)) > 0  # the ramp itself was tested
+
+
+def test_the_mapped_points_of_a_whole_frame_are_unchanged() -> None:
+    """The map of every pixel, by a motion whose vanishing line crosses the frame."""
+    m = _motion(6.0, 1.03)
+    m[2] = [0.0, -0.005, 0.45]  # the vanishing line: row 90, across the frame
+    xs = np.arange(W, dtype=np.float32)[None, :]
+    ys = np.arange(H, dtype=np.float32)[:, None]
+    pred = GroundPrediction(m, 1.0, 3.0)
+    got_x, got_y = pred(xs, ys)
+    mm = [[np.float32(v) for v in row] for row in m]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = np.float32(1.0) / (mm[2][0] * xs + mm[2][1] * ys + mm[2][2])
+        dx = (mm[0][0] * xs + mm[0][1] * ys + mm[0][2]) * inv - xs
+        dy = (mm[1][0] * xs + mm[1][1] * ys + mm[1][2]) * inv - ys
+        weight = _reference_weight(dx, dy, 1.0, 3.0)
+        want_x, want_y = dx * weight + xs, dy * weight + ys
+    assert _same_bits(got_x, want_x) and _same_bits(got_y, want_y)
+    with np.errstate(invalid="ignore"):
+        assert not np.all(np.abs(got_y) < 1e4)  # points at and beyond the line too
