@@ -42,6 +42,7 @@ PIECES: dict[str, dict[str, object]] = {
     "without the rival first": {"ground.rival_first": False},
     "ties by the share of the view": {"ground.tie_break": "share"},
     "without the prewarp": {"flow.prewarp": False},
+    "the prewarp by the last pair's ground": {"flow.prewarp_lag_pairs": 1},
     "without the forward-backward check": {"confidence.fb_check": False},
     "without the texture check": {"confidence.texture_min": 0.0},
     "without the photometric test": {"confidence.photometric": False},
