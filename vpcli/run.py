@@ -124,10 +124,75 @@ def stop_on_signals() -> Iterator[StopRequest]:
 FINISH_QUEUE_PAIRS = 2
 """Begun pairs waiting for the finishing thread at most (each holds its frames and flow)."""
 
+CHOOSE_QUEUE_PAIRS = 1
+"""Measured pairs waiting for the choosing thread at most."""
+
+WAIT_STEP_S = 0.1
+"""How often a wait for the choosing thread looks for a signal."""
+
 _END = object()
 
 
-class Finisher:
+class _Stage:
+    """A thread of its own that handles queued items in order.
+
+    After an error, or once told to discard, it only drains its queue; the error is raised
+    in the caller's thread by the next :meth:`_put` or returned by :meth:`close`.
+    """
+
+    def __init__(self, size: int, name: str) -> None:
+        self._queue: queue.Queue[object] = queue.Queue(size)
+        self._error: BaseException | None = None
+        self._discard = False
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        """Handle each item until the end mark; after an error, only drain."""
+        while True:
+            item = self._queue.get()
+            if item is _END:
+                return
+            if self._error is None and not self._discard:
+                try:
+                    self._handle(item)
+                except BaseException as exc:  # raised in the caller's thread
+                    self._error = exc
+            self._after()
+
+    def _handle(self, item: object) -> None:
+        """Handle one item (in this thread)."""
+        raise NotImplementedError
+
+    def _after(self) -> None:
+        """Called after each item, handled or drained (in this thread)."""
+
+    def _put(self, item: object) -> None:
+        """Queue an item (waits while the queue is full); raise the thread's error."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put(item)
+
+    def close(self, *, discard: bool = False) -> BaseException | None:
+        """Handle what is queued (or drop it with ``discard``), stop; return the thread's error.
+
+        A KeyboardInterrupt while waiting drops what is still queued, waits for the item
+        being handled (the sinks must not be closed under it) and is raised again.
+        """
+        self._discard = self._discard or discard
+        interrupted = False
+        while self._thread.is_alive():
+            try:
+                self._queue.put(_END)
+                self._thread.join()
+            except KeyboardInterrupt:
+                self._discard, interrupted = True, True
+        if interrupted:
+            raise KeyboardInterrupt
+        return self._error
+
+
+class Finisher(_Stage):
     """Finishes begun pairs and writes them to the sinks, in order, in a thread of its own.
 
     The other threads measure and choose the next pairs (decode, flow, ground) while this
@@ -145,62 +210,22 @@ class Finisher:
         self._pipeline = pipeline
         self._sinks = sinks
         self._written = written
-        self._queue: queue.Queue[object] = queue.Queue(FINISH_QUEUE_PAIRS)
-        self._error: BaseException | None = None
-        self._discard = False
-        self._thread = threading.Thread(target=self._work, name="vpcli-finish", daemon=True)
-        self._thread.start()
+        super().__init__(FINISH_QUEUE_PAIRS, "vpcli-finish")
 
-    def _work(self) -> None:
-        """Finish and write each pair until the end mark; after an error, only drain."""
-        while True:
-            item = self._queue.get()
-            if item is _END:
-                return
-            if self._error is not None or self._discard:
-                continue
-            try:
-                assert isinstance(item, PairStart)
-                result = self._pipeline.finish(item)
-                for sink in self._sinks:
-                    sink.write(result)
-                self._written(result)
-            except BaseException as exc:  # raised in the main thread
-                self._error = exc
+    def _handle(self, item: object) -> None:
+        """Finish a pair and write it to every sink."""
+        assert isinstance(item, PairStart)
+        result = self._pipeline.finish(item)
+        for sink in self._sinks:
+            sink.write(result)
+        self._written(result)
 
     def put(self, start: PairStart) -> None:
         """Queue a begun pair (waits while the queue is full); raise the thread's error."""
-        if self._error is not None:
-            raise self._error
-        self._queue.put(start)
-
-    def close(self, *, discard: bool = False) -> BaseException | None:
-        """Write what is queued (or drop it with ``discard``), stop; return the thread's error.
-
-        A KeyboardInterrupt while waiting drops what is still queued, waits for the pair
-        being written (the sinks must not be closed under it) and is raised again.
-        """
-        self._discard = self._discard or discard
-        interrupted = False
-        while self._thread.is_alive():
-            try:
-                self._queue.put(_END)
-                self._thread.join()
-            except KeyboardInterrupt:
-                self._discard, interrupted = True, True
-        if interrupted:
-            raise KeyboardInterrupt
-        return self._error
+        self._put(start)
 
 
-CHOOSE_QUEUE_PAIRS = 1
-"""Measured pairs waiting for the choosing thread at most."""
-
-WAIT_STEP_S = 0.1
-"""How often a wait for the choosing thread looks for a signal."""
-
-
-class Chooser:
+class Chooser(_Stage):
     """Chooses the ground of measured pairs, in order, in a thread of its own, and hands them
     to the finisher.
 
@@ -208,41 +233,34 @@ class Chooser:
     of the last: ``Pipeline.chosen_needed`` says how far it may run ahead, so the outputs are
     the same as with ``Pipeline.step``. An error of the thread (or of the finisher it hands
     to) is raised in the main thread by the next :meth:`put`, :meth:`wait` or by
-    :meth:`close`.
+    :meth:`close`; the finisher is closed by the caller.
     """
 
     def __init__(self, pipeline: Pipeline, finisher: Finisher) -> None:
         self._pipeline = pipeline
         self._finisher = finisher
-        self._queue: queue.Queue[object] = queue.Queue(CHOOSE_QUEUE_PAIRS)
         self._chosen = 0
         self._changed = threading.Condition()
-        self._error: BaseException | None = None
-        self._discard = False
-        self._thread = threading.Thread(target=self._work, name="vpcli-choose", daemon=True)
-        self._thread.start()
+        self._start: PairStart | None = None
+        super().__init__(CHOOSE_QUEUE_PAIRS, "vpcli-choose")
 
-    def _work(self) -> None:
-        """Choose each pair and hand it on until the end mark; after an error, only count."""
-        while True:
-            item = self._queue.get()
-            if item is _END:
-                return
-            start = None
-            if self._error is None and not self._discard:
-                try:
-                    assert isinstance(item, MeasuredPair)
-                    start = self._pipeline.choose(item)
-                except BaseException as exc:  # raised in the main thread
-                    self._error = exc
-            with self._changed:  # the next frame may be measured before this pair is queued
-                self._chosen += 1
-                self._changed.notify_all()
-            if start is not None:
-                try:
-                    self._finisher.put(start)
-                except BaseException as exc:
-                    self._error = exc
+    def _handle(self, item: object) -> None:
+        """Choose a pair's ground (handed on in ``_after``)."""
+        assert isinstance(item, MeasuredPair)
+        self._start = self._pipeline.choose(item)
+
+    def _after(self) -> None:
+        """Count the pair, chosen or drained, then hand it on: the next frame may be measured
+        before this pair is queued for the finisher."""
+        with self._changed:
+            self._chosen += 1
+            self._changed.notify_all()
+        start, self._start = self._start, None
+        if start is not None:
+            try:
+                self._finisher.put(start)
+            except BaseException as exc:  # raised in the main thread
+                self._error = exc
 
     def wait(self, count: int) -> None:
         """Wait until this many pairs are chosen; raise the thread's error."""
@@ -265,24 +283,7 @@ class Chooser:
 
     def put(self, measured: MeasuredPair) -> None:
         """Queue a measured pair (waits while the queue is full); raise the thread's error."""
-        if self._error is not None:
-            raise self._error
-        self._queue.put(measured)
-
-    def close(self, *, discard: bool = False) -> BaseException | None:
-        """Choose what is queued (or drop it with ``discard``), stop; return the thread's
-        error. The finisher is left to the caller."""
-        self._discard = self._discard or discard
-        interrupted = False
-        while self._thread.is_alive():
-            try:
-                self._queue.put(_END)
-                self._thread.join()
-            except KeyboardInterrupt:
-                self._discard, interrupted = True, True
-        if interrupted:
-            raise KeyboardInterrupt
-        return self._error
+        self._put(measured)
 
 
 def run_analysis(
