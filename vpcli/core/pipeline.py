@@ -349,7 +349,7 @@ class Pipeline:
         A frame whose size differs from the previous one restarts the pipeline. Needs the
         ground of the pair ``flow.prewarp_lag_pairs`` before (:meth:`chosen_needed`): with 2,
         the next frame may be measured while the last pair is chosen in another thread, since
-        ``choose`` reads and changes nothing that this half does.
+        of what ``choose`` changes this half reads only the grounds it waits for.
         """
         gray = to_gray(image)
         shape = (gray.shape[0], gray.shape[1])
