@@ -105,8 +105,8 @@ def test_composing_on_the_sampling_grid_gives_the_whole_flow_there() -> None:
 
 
 def _reference_weight(dx: np.ndarray, dy: np.ndarray, start: float, full: float) -> np.ndarray:
-    """The share of the motion applied, as first written: the length of every point."""
-    weight = np.hypot(dx, dy)
+    """The share of the motion applied, from the formula: the length of every point."""
+    weight = np.sqrt(dx * dx + dy * dy)
     weight -= np.float32(start)
     weight *= np.float32(1.0 / (full - start))
     np.clip(weight, 0.0, 1.0, out=weight)
@@ -118,28 +118,31 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and np.array_equal(a.view(np.uint32), b.view(np.uint32))
 
 
-def test_the_share_of_the_motion_is_the_lengths_own_bit_for_bit() -> None:
-    """At the ends of the ramp to the last float, far off it, and at inf and NaN."""
+def test_the_share_of_the_motion_rises_with_its_length_from_start_to_full() -> None:
+    """0 up to start, 1 from full, linear in the length between; inf gives 1, NaN NaN."""
     rng = np.random.default_rng(3)
     for start, full in [(1.0, 3.0), (0.5, 1.5), (0.0, 2.0), (2.0, 6.0)]:
         n = 20_000
         angle = rng.uniform(0, 2 * np.pi, n)
-        ends = np.float32([start, full])[rng.integers(0, 2, n)]
-        # lengths at the ramp's ends, a few floats either side, and anywhere from 0 to 2 full
-        near = np.nextafter(ends, np.float32(np.inf) * rng.choice([-1, 1], n))
-        length = np.concatenate(
-            [ends, near, rng.uniform(0, 2 * full, n).astype(np.float32)]
-        ).astype(np.float32)
-        angle = np.concatenate([angle, angle, angle])
-        dx = (length * np.cos(angle)).astype(np.float32)
-        dy = (length * np.sin(angle)).astype(np.float32)
-        dx = np.concatenate([dx, np.float32([np.inf, -np.inf, np.nan, 0.0, -0.0, 3e38, 1e-40])])
-        dy = np.concatenate([dy, np.float32([np.nan, 1.0, 1.0, -0.0, 0.0, 3e38, 0.0])])
-        got = GroundPrediction(np.eye(3), start, full)._weight(dx, dy, np.empty_like(dx))
-        with np.errstate(over="ignore", invalid="ignore"):
-            want = _reference_weight(dx, dy, start, full)
-        assert _same_bits(got, want), (start, full)
-        assert np.count_nonzero((want > 0) & (want < 1)) > 0  # the ramp itself was tested
+        size = np.sort(rng.uniform(0, 2 * full, n)).astype(np.float32)
+        dx = (size * np.cos(angle)).astype(np.float32)
+        dy = (size * np.sin(angle)).astype(np.float32)
+        got = GroundPrediction(np.eye(3), start, full)._weight(dx, dy)
+        true = np.clip((np.hypot(dx, dy).astype(np.float64) - start) / (full - start), 0, 1)
+        assert np.abs(got - true).max() < 1e-5, (start, full)
+        assert np.all(got[size < start * (1 - 1e-5)] == 0.0)
+        assert np.all(got[size > full * (1 + 1e-5)] == 1.0)
+        on_ramp = (got > 0) & (got < 1)
+        assert np.count_nonzero(on_ramp) > n / 4  # the ramp itself was tested
+    odd = GroundPrediction(np.eye(3), 1.0, 3.0)._weight(
+        np.float32([np.inf, -np.inf, 3e38, np.nan, 0.0]), np.float32([1.0, 0.0, 3e38, 1.0, -0.0])
+    )
+    assert np.array_equal(odd[:3], np.float32([1.0, 1.0, 1.0]))
+    assert np.isnan(odd[3]) and odd[4] == 0.0
+    step = GroundPrediction(np.eye(3), 2.0, 2.0)._weight(
+        np.float32([1.9, 2.0, 2.1]), np.float32([0.0, 0.0, 0.0])
+    )
+    assert np.array_equal(step, np.float32([0.0, 0.0, 1.0]))  # a step beyond start
 
 
 def test_the_mapped_points_of_a_whole_frame_are_unchanged() -> None:

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from vpcli.core.numeric import length
 from vpcli.core.plane import PLANE
 from vpcli.core.records import FloatArray, ImageU8
 
@@ -95,7 +96,7 @@ def trusted_flow(
     texture_min: float,
 ) -> BoolArray:
     """Return where the flow is trusted: consistent forward and backward, and textured."""
-    mag = np.hypot(flow_px[..., 0], flow_px[..., 1])
+    mag = length(flow_px[..., 0], flow_px[..., 1])
     ok = np.asarray(fb_error_px < fb_tolerance_px + fb_tolerance_rel * mag)
     if texture is not None and texture_min > 0.0:
         ok &= texture >= texture_min

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from vpcli.config import FlowParams
+from vpcli.core.numeric import length
 from vpcli.core.records import FloatArray, ImageU8
 
 _DIS_PRESETS = {
@@ -135,11 +136,6 @@ def keeps_corners_near(matrix: np.ndarray, shape: tuple[int, int], most_px: floa
     return bool(np.all(np.hypot(moved[:, 0], moved[:, 1]) <= most_px))
 
 
-RAMP_MARGIN = 1e-4
-"""A squared predicted motion this much (relatively) off the warp's ramp is surely off it:
-float32 squares and sums are within 1e-6 of the length ``np.hypot`` rounds."""
-
-
 class GroundPrediction:
     """A map x -> x + s(x) (H x - x): the predicted ground motion H where it is large.
 
@@ -172,38 +168,27 @@ class GroundPrediction:
             dy += m[1][2]
             dy *= inv
             dy -= y
-        weight = self._weight(dx, dy, inv)
+        weight = self._weight(dx, dy)
         dx *= weight
         dy *= weight
         dx += x
         dy += y
         return np.asarray(dx, np.float32), np.asarray(dy, np.float32)
 
-    def _weight(self, dx: FloatArray, dy: FloatArray, scratch: FloatArray) -> FloatArray:
+    def _weight(self, dx: FloatArray, dy: FloatArray) -> FloatArray:
         """Return the share of the predicted motion (dx, dy) applied per point.
 
-        ``clip((|d| - start) / (full - start), 0, 1)`` in float32, as ``np.hypot`` gives |d|;
-        the length itself, about ten times the cost of the rest, is taken only where the
-        squared length is within RAMP_MARGIN of the ramp: elsewhere the share is exactly 0
-        or 1 all the same. ``scratch`` (of dx's shape) is overwritten.
+        ``clip((|d| - start) / (full - start), 0, 1)`` in float32 (a step at ``start`` when
+        ``full <= start``), with |d| from :func:`vpcli.core.numeric.length`.
         """
         start, full = self.start_px, self.full_px
+        share = length(dx, dy)
         if full <= start:
-            return (np.hypot(dx, dy, out=scratch) > start).astype(np.float32)
-        with np.errstate(over="ignore", invalid="ignore"):  # inf and NaN: see the ramp
-            d2 = np.multiply(dx, dx, out=scratch)
-            d2 += dy * dy
-        below = d2 < np.float32(start * start * (1.0 - RAMP_MARGIN))
-        above = d2 > np.float32(full * full * (1.0 + RAMP_MARGIN))
-        ramp = ~(below | above)  # and NaN: the exact length decides
-        weight = above.astype(np.float32)
-        if ramp.any():
-            share = np.hypot(dx[ramp], dy[ramp])
-            share -= np.float32(start)
-            share *= np.float32(1.0 / (full - start))
-            np.clip(share, 0.0, 1.0, out=share)
-            weight[ramp] = share
-        return weight
+            return (share > start).astype(np.float32)
+        share -= np.float32(start)
+        share *= np.float32(1.0 / (full - start))
+        np.clip(share, 0.0, 1.0, out=share)
+        return share
 
     def warp(self, image: ImageU8) -> ImageU8:
         """Return ``image`` sampled at the mapped point of every pixel (edges replicated)."""

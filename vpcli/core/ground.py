@@ -45,7 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
-from vpcli.core.numeric import median
+from vpcli.core.numeric import length, median
 from vpcli.core.plane import fit_planar_motion
 from vpcli.core.records import FloatArray, PlaneFit
 
@@ -122,8 +122,8 @@ def planar_residual(matrix: F64, src: FloatArray, dst: FloatArray) -> tuple[Floa
         inv = np.divide(1.0, g * x + k * y + m)
         px = (a * x + b * y + c) * inv
         py = (d * x + e * y + f) * inv
-    res = np.hypot(dst[:, 0] - px, dst[:, 1] - py)
-    mag = np.hypot(px - x, py - y)
+    res = length(dst[:, 0] - px, dst[:, 1] - py)
+    mag = length(px - x, py - y)
     return _float32(res, nan=np.inf), _float32(mag, nan=0.0)
 
 

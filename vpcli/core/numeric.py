@@ -1,11 +1,14 @@
-"""numpy's median of the few hundred samples of a frame, without its fixed cost per call."""
+"""numpy's median without its fixed cost per call, and the length of flow vectors."""
 
 from __future__ import annotations
 
 import math
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
+
+Real = TypeVar("Real", bound=np.floating[Any])
 
 
 def median(values: npt.ArrayLike) -> float:
@@ -31,3 +34,18 @@ def median(values: npt.ArrayLike) -> float:
     if floating:  # np.mean of two values in their own precision: their sum halved
         return float((part[k - 1] + part[k]) / 2)
     return float(np.mean(part[k - 1 : k + 1]))
+
+
+def length(x: npt.NDArray[Real], y: npt.NDArray[Real]) -> npt.NDArray[Real]:
+    """Return ``sqrt(x * x + y * y)`` of two arrays of one shape, in their own precision.
+
+    The length of pixel motions, a tenth of ``np.hypot``'s cost: numpy takes hypot from libm
+    one value at a time, guarding against overflow and underflow that motions measured in
+    pixels cannot reach. Within an ulp or two of ``np.hypot`` (it rounds the sum of squares
+    once more); +inf where a square overflows, NaN where either value is NaN.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        out: npt.NDArray[Real] = np.square(x)
+        out += np.square(y)
+        np.sqrt(out, out=out)
+    return out

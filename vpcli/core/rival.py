@@ -28,7 +28,7 @@ from vpcli.core.ground import (
     nearest_floor,
     planar_residual,
 )
-from vpcli.core.numeric import median
+from vpcli.core.numeric import length, median
 from vpcli.core.plane import fit_planar_motion, planar_flow_at
 from vpcli.core.records import FloatArray, ImageU8
 
@@ -227,8 +227,8 @@ def cede_to_rival(
     rows = np.arange(0, h, f, dtype=np.float32)[:, None]
     vx, vy = planar_flow_at(rival, columns, rows)
     fx, fy = flow[::f, ::f, 0], flow[::f, ::f, 1]
-    ground_res = np.minimum(np.hypot(fx - ux, fy - uy), MAX_RESIDUAL_PX)
-    rival_res = np.minimum(np.hypot(fx - vx, fy - vy), MAX_RESIDUAL_PX)
+    ground_res = np.minimum(length(fx - ux, fy - uy), MAX_RESIDUAL_PX)
+    rival_res = np.minimum(length(fx - vx, fy - vy), MAX_RESIDUAL_PX)
     k = max(3, round(WINDOW_PX * tolerance_scale / f) | 1)
     if trusted is None:
         ground_mean = cv2.blur(ground_res, (k, k))
@@ -246,7 +246,7 @@ def cede_to_rival(
         & (plane_mask[::f, ::f] > 0)
         & (rival_mean < ground.rival_ratio * ground_mean)
         & (ground_mean - rival_mean > ground.rival_margin_px * tolerance_scale)
-        & (np.hypot(ux, uy) >= ground.min_parallax_px * tolerance_scale)
+        & (length(ux, uy) >= ground.min_parallax_px * tolerance_scale)
     )
     if not taken.any():
         return plane_mask
