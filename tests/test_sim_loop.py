@@ -467,8 +467,9 @@ def test_turning_away_from_a_pillar_that_has_left_the_view(
     # nearest floor's fallback, then trial 41 until the prewarp by the ground two pairs
     # before, then trial 59 until the lengths of motions were taken as sqrt(x² + y²) in
     # float32 rather than np.hypot (2026-12-24; each found with the same search over trials
-    # 0-59 of seed 2, where trial 16 qualifies too now). The untrusted patches enclosed by ground and the patches
-    # beyond the ground are off here, as when the first such trial was found.
+    # 0-59 of seed 2, where trial 16 qualifies too now). The untrusted patches enclosed by
+    # ground and the patches beyond the ground are off here, as when the first such trial
+    # was found.
     from vpcli.sim.trials import run_trial
 
     root = Path(__file__).resolve().parents[1]
