@@ -39,7 +39,7 @@ def median(values: npt.ArrayLike) -> float:
 def length(x: npt.NDArray[Real], y: npt.NDArray[Real]) -> npt.NDArray[Real]:
     """Return ``sqrt(x * x + y * y)`` of two arrays of one shape, in their own precision.
 
-    The length of pixel motions, a tenth of ``np.hypot``'s cost: numpy takes hypot from libm
+    The length of pixel motions, an eighth of ``np.hypot``'s cost: numpy takes hypot from libm
     one value at a time, guarding against overflow and underflow that motions measured in
     pixels cannot reach. Within an ulp or two of ``np.hypot`` (it rounds the sum of squares
     once more); +inf where a square overflows, NaN where either value is NaN.
