@@ -443,6 +443,26 @@ def test_forward_backward_error_follows_the_reverse_flow_sampled_bilinearly() ->
     np.testing.assert_allclose(at, [err[y, x], err[0, 39]], rtol=1e-5)
 
 
+def test_forward_backward_error_everywhere_is_the_error_at_each_pixel_bit_for_bit() -> None:
+    """The whole frame (the plane test) and the samples (the ground's choice) agree exactly."""
+    from vpcli.core.confidence import forward_backward_error_at
+
+    rng = np.random.default_rng(14)
+    flow = rng.normal(0.0, 3.0, (24, 32, 2)).astype(np.float32)
+    reverse = rng.normal(0.0, 3.0, (24, 32, 2)).astype(np.float32)
+    err = forward_backward_error(flow, reverse)
+    iy, ix = (v.ravel() for v in np.mgrid[0:24, 0:32])
+    at = forward_backward_error_at(flow, reverse, ix, iy)
+    assert np.array_equal(at.view(np.uint32), err.ravel().view(np.uint32))
+    assert np.isinf(err).any() and np.isfinite(err).any()  # both kinds are compared
+    # another frame size after this one (the pixel grid is kept per size)
+    small_flow, small_reverse = flow[:20, :30].copy(), reverse[:20, :30].copy()
+    small = forward_backward_error(small_flow, small_reverse)
+    iy, ix = (v.ravel() for v in np.mgrid[0:20, 0:30])
+    at = forward_backward_error_at(small_flow, small_reverse, ix, iy)
+    assert np.array_equal(at.view(np.uint32), small.ravel().view(np.uint32))
+
+
 def test_a_motion_scored_twice_is_scored_as_once() -> None:
     """The region's and the prior's candidates often grow to one fit; both keep their origin."""
     import dataclasses

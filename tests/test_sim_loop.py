@@ -458,18 +458,19 @@ PAPER_LAW = {"control.spot_turn_deg": 180.0, "control.force_speed_gain": 0.0}
 def test_turning_away_from_a_pillar_that_has_left_the_view(
     overrides: dict[str, object], memory: bool, collides: bool
 ) -> None:
-    # pillar_corridor, seed 2, trial 36, 20 % errors: with the paper's law the robot drives
-    # past the pillar with it out of view at its side and touches it at step 181. With the
+    # pillar_corridor, seed 2, trial 6, 20 % errors: with the paper's law the robot drives
+    # past the pillar with it out of view at its side and touches it at step 161. With the
     # turn on the spot beyond 60 degrees, with or without the scaling of T, it does not.
     # The side memory saves the paper's law too: it remembers the pillar's foot and refuses
     # the steps into it. Any change of the ground's choice moves these trajectories: this
     # was trial 44 until the rival's nearest-floor reference, then trial 24 until the
     # nearest floor's fallback, then trial 41 until the prewarp by the ground two pairs
     # before, then trial 59 until the lengths of motions were taken as sqrt(x² + y²) in
-    # float32 rather than np.hypot (2026-12-24; each found with the same search over trials
-    # 0-59 of seed 2, where trial 16 qualifies too now). The untrusted patches enclosed by
-    # ground and the patches beyond the ground are off here, as when the first such trial
-    # was found.
+    # float32 rather than np.hypot, then trial 36 until the projective coordinates were
+    # summed in one pass (numeric.linear_sum, 2026-12-24; each found with the same search
+    # over trials of seed 2, the last one stopped at the first that qualified). The untrusted
+    # patches enclosed by ground and the patches beyond the ground are off here, as when the
+    # first such trial was found.
     from vpcli.sim.trials import run_trial
 
     root = Path(__file__).resolve().parents[1]
@@ -478,11 +479,11 @@ def test_turning_away_from_a_pillar_that_has_left_the_view(
     found = {"confidence.enclosed_share": 0.0, "plane.beyond_share": 0.0}
     params = sim_pipeline_params().with_overrides({**overrides, **found})
     result, records = run_trial(
-        env, sim, params, 36, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
+        env, sim, params, 6, seed=2, start_jitter_m=0.3, heading_jitter_rad=math.radians(15)
     )
     assert result.collided is collides
     if collides:
-        assert result.collision_step == 181
+        assert result.collision_step == 161
     # the refused steps are in the trajectory (trajectory.csv's refused column)
     assert any(r.refused for r in records) is memory
 

@@ -8,6 +8,7 @@ untrusted ones whether the two images agree under the plane's motion (photometri
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -28,9 +29,7 @@ def forward_backward_error(flow: FloatArray, reverse: FloatArray) -> FloatArray:
     pixels of b. For a consistent pair the round trip returns to the start.
     """
     h, w = flow.shape[:2]
-    xs = np.arange(w, dtype=np.float32)[None, :]
-    ys = np.arange(h, dtype=np.float32)[:, None]
-    return _round_trip(flow, xs, ys, reverse)
+    return _round_trip(flow, np.add(flow, _pixel_grid(h, w)), reverse)
 
 
 def forward_backward_error_at(
@@ -38,17 +37,25 @@ def forward_backward_error_at(
 ) -> FloatArray:
     """Return :func:`forward_backward_error` at the pixels (ix, iy) only: the same values."""
     at = flow[iy, ix]
-    return _round_trip(at, ix.astype(np.float32), iy.astype(np.float32), reverse)
+    maps = np.empty((len(at), 2), np.float32)
+    np.add(ix.astype(np.float32), at[:, 0], out=maps[:, 0])
+    np.add(iy.astype(np.float32), at[:, 1], out=maps[:, 1])
+    return _round_trip(at, maps, reverse)
 
 
-def _round_trip(
-    flow: FloatArray, xs: FloatArray, ys: FloatArray, reverse: FloatArray
-) -> FloatArray:
-    """Return |flow + reverse(x + flow)| for flows at pixels (xs, ys) (..., 2)."""
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(h: int, w: int) -> FloatArray:
+    """Return the (H, W, 2) float32 pixel coordinates (x, y), read-only (cached per size)."""
+    grid = np.empty((h, w, 2), np.float32)
+    grid[..., 0] = np.arange(w, dtype=np.float32)[None, :]
+    grid[..., 1] = np.arange(h, dtype=np.float32)[:, None]
+    grid.flags.writeable = False
+    return grid
+
+
+def _round_trip(flow: FloatArray, maps: FloatArray, reverse: FloatArray) -> FloatArray:
+    """Return |flow + reverse(maps)| for flows (..., 2) whose ends are ``maps`` (x + flow)."""
     shape = flow.shape[:-1]
-    maps = np.empty((*shape, 2), np.float32)
-    np.add(xs, flow[..., 0], out=maps[..., 0])
-    np.add(ys, flow[..., 1], out=maps[..., 1])
     if maps.ndim == 2:  # remap takes 2-D maps; it samples each point alike
         maps = maps[:, None]
     back: FloatArray = np.asarray(
@@ -63,8 +70,9 @@ def _round_trip(
         np.float32,
     ).reshape(*shape, 2)
     back += flow
-    err = np.asarray(cv2.magnitude(back[..., 0].copy(), back[..., 1].copy()), np.float32)
-    err = err.reshape(shape)
+    # numpy's rounding, not cv2.magnitude's: OpenCV's fused path depends on where the arrays
+    # lie in memory, so the same pixel could differ by an ulp between the two callers
+    err = length(back[..., 0], back[..., 1]).reshape(shape)
     err[np.isnan(err)] = np.inf
     return err
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from vpcli.config import FlowParams
-from vpcli.core.numeric import length
+from vpcli.core.numeric import length, linear_sum
 from vpcli.core.records import FloatArray, ImageU8
 
 _DIS_PRESETS = {
@@ -152,20 +152,17 @@ class GroundPrediction:
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return the mapped coordinates of points (float32 arrays that broadcast together).
 
-        Row (H, 1) and column (1, W) coordinates give the whole grid at the cost of its
-        additions only: the products are taken before they broadcast.
+        Row (1, W) and column (H, 1) coordinates give the whole grid: each projective
+        coordinate is then one sum of a row and a column (:func:`linear_sum`).
         """
-        m = [[np.float32(v) for v in row] for row in self.matrix]
+        (a, b, c), (d, e, f), (g, k, m) = self.matrix.tolist()
+        inv = linear_sum(g, x, k, y, m)
+        dx = linear_sum(a, x, b, y, c)
+        dy = linear_sum(d, x, e, y, f)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.add(m[2][0] * x, m[2][1] * y)
-            inv += m[2][2]
             np.divide(np.float32(1.0), inv, out=inv)
-            dx = np.add(m[0][0] * x, m[0][1] * y)
-            dx += m[0][2]
             dx *= inv
             dx -= x
-            dy = np.add(m[1][0] * x, m[1][1] * y)
-            dy += m[1][2]
             dy *= inv
             dy -= y
         weight = self._weight(dx, dy)
@@ -173,7 +170,7 @@ class GroundPrediction:
         dy *= weight
         dx += x
         dy += y
-        return np.asarray(dx, np.float32), np.asarray(dy, np.float32)
+        return dx, dy
 
     def _weight(self, dx: FloatArray, dy: FloatArray) -> FloatArray:
         """Return the share of the predicted motion (dx, dy) applied per point.
@@ -214,8 +211,10 @@ class GroundPrediction:
         if xs is None or ys is None:
             xs = np.arange(w, dtype=np.float32)[None, :]
             ys = np.arange(h, dtype=np.float32)[:, None]
-        mx, my = self(xs + residual[..., 0], ys + residual[..., 1])
-        out = np.empty((h, w, 2), np.float32)
-        np.subtract(mx, xs, out=out[..., 0])
-        np.subtract(my, ys, out=out[..., 1])
-        return out
+        rx, ry = cv2.split(residual)
+        rx += xs
+        ry += ys
+        mx, my = self(rx, ry)
+        mx -= xs
+        my -= ys
+        return np.asarray(cv2.merge([mx, my]), np.float32)

@@ -1,14 +1,17 @@
-"""numpy's median without its fixed cost per call, and the length of flow vectors."""
+"""numpy's median without its fixed cost, the length of flow vectors, and linear sums of
+images in few passes."""
 
 from __future__ import annotations
 
 import math
 from typing import Any, TypeVar
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
 Real = TypeVar("Real", bound=np.floating[Any])
+FloatImage = npt.NDArray[np.float32]
 
 
 def median(values: npt.ArrayLike) -> float:
@@ -49,3 +52,21 @@ def length(x: npt.NDArray[Real], y: npt.NDArray[Real]) -> npt.NDArray[Real]:
         out += np.square(y)
         np.sqrt(out, out=out)
     return out
+
+
+def linear_sum(a: float, x: FloatImage, b: float, y: FloatImage, c: float) -> FloatImage:
+    """Return ``a x + b y + c`` (float32 arrays that broadcast together) as a new float32 array.
+
+    One pass over the result: ``cv2.addWeighted`` for two 2-D arrays of one shape; for a row
+    (1, W) and a column (H, 1), the constant is added to the smaller term before they
+    broadcast. Within a few ulps of the sum taken term by term.
+    """
+    fa, fb, fc = np.float32(a), np.float32(b), np.float32(c)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if x.shape == y.shape and x.ndim == 2 and x.size > 1:
+            return np.asarray(cv2.addWeighted(x, float(a), y, float(b), float(c)), np.float32)
+        if x.size <= y.size:
+            out = np.add(fa * x + fc, fb * y, dtype=np.float32)
+        else:
+            out = np.add(fa * x, fb * y + fc, dtype=np.float32)
+    return np.asarray(out, np.float32)

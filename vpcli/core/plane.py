@@ -9,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from vpcli.config import PlaneParams
+from vpcli.core.numeric import linear_sum
 from vpcli.core.records import FloatArray, ImageU8, PlaneFit
 
 PLANE = 255
@@ -115,32 +116,18 @@ def planar_flow_at(
     Pixel grids can be passed as a (1, W) row of x and an (H, 1) column of y; the result
     then has the full (H, W) shape. Computed in float32, in place where possible.
     """
-    m = matrix.astype(np.float32)
-    den: FloatArray | np.float32
-    if m[2, 0] == 0.0 and m[2, 1] == 0.0:
-        den = np.float32(m[2, 2])
-    else:
-        den = m[2, 0] * x_px + m[2, 1] * y_px
-        den += m[2, 2]
+    (a, b, c), (d, e, f), (g, k, m) = np.asarray(matrix, np.float32).tolist()
+    den: FloatArray | np.float32 = (
+        np.float32(m) if g == 0.0 and k == 0.0 else linear_sum(g, x_px, k, y_px, m)
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
-        ux = _planar_component(m[0], x_px, y_px, den, x_px)
-        uy = _planar_component(m[1], x_px, y_px, den, y_px)
+        ux = linear_sum(a, x_px, b, y_px, c)
+        ux /= den
+        ux -= x_px
+        uy = linear_sum(d, x_px, e, y_px, f)
+        uy /= den
+        uy -= y_px
     return ux, uy
-
-
-def _planar_component(
-    row: FloatArray,
-    x_px: FloatArray,
-    y_px: FloatArray,
-    den: FloatArray | np.float32,
-    base: FloatArray,
-) -> FloatArray:
-    """Return (row[0] x + row[1] y + row[2]) / den - base, as float32."""
-    out = np.asarray(row[0] * x_px + row[1] * y_px)
-    out += row[2]
-    out /= den
-    out -= base
-    return out.astype(np.float32, copy=False)
 
 
 def dominant_plane(
