@@ -100,3 +100,84 @@ def test_magsac_is_seeded_and_reproducible() -> None:
     assert a is not None and b is not None
     np.testing.assert_array_equal(a.matrix, b.matrix)
     np.testing.assert_allclose(a.matrix / a.matrix[2, 2], HOMOGRAPHY, atol=1e-3)
+
+
+def _noisy_with_outliers(n: int, outlier_share: float, seed: int) -> tuple[np.ndarray, ...]:
+    """Correspondences of HOMOGRAPHY with 0.3 px noise, a share moved at random; truth mask."""
+    rng = np.random.default_rng(seed)
+    src = rng.uniform([0, 0], [W, H], (n, 2)).astype(np.float32)
+    ones = np.column_stack([src, np.ones(n)])
+    mapped = ones @ HOMOGRAPHY.T
+    dst = (mapped[:, :2] / mapped[:, 2:]).astype(np.float32)
+    dst += rng.normal(0, 0.3, dst.shape).astype(np.float32)
+    wrong = rng.random(n) < outlier_share
+    dst[wrong] += rng.uniform(3, 8, (int(wrong.sum()), 2)).astype(np.float32)
+    return src, dst, ~wrong
+
+
+def _residuals(matrix: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    ones = np.column_stack([src, np.ones(len(src))]).astype(np.float64)
+    mapped = ones @ matrix.T
+    return np.hypot(*(mapped[:, :2] / mapped[:, 2:] - dst).T)
+
+
+@pytest.mark.parametrize("share", [0.3, 0.6])
+def test_usac_finds_the_motion_among_outliers_and_polishes_it_on_its_inliers(
+    share: float,
+) -> None:
+    import cv2
+
+    src, dst, inlier = _noisy_with_outliers(400, share, seed=5)
+    params = PlaneParams(robust_method="usac")
+    fit = fit_planar_motion(src, dst, params, threshold_px=1.0)
+    assert fit is not None
+    # as many inliers as the truth holds (within the noise's tail), and no more
+    assert fit.inlier_fraction == pytest.approx(inlier.mean(), abs=0.03)
+    res = _residuals(fit.matrix, src, dst)
+    # the least-squares fit of the inliers, not the best minimal sample's motion: on 0.3 px
+    # noise the median residual of the true inliers is near the noise's own (0.35 px)
+    assert float(np.median(res[inlier])) < 0.45
+    raw_params = cv2.UsacParams()
+    raw_params.threshold, raw_params.confidence = 1.0, params.ransac_confidence
+    raw_params.maxIterations, raw_params.randomGeneratorState = params.ransac_iterations, 0
+    raw_params.sampler, raw_params.score = cv2.SAMPLING_UNIFORM, cv2.SCORE_METHOD_RANSAC
+    raw_params.loMethod, raw_params.final_polisher = cv2.LOCAL_OPTIM_NULL, cv2.NONE_POLISHER
+    raw, mask = cv2.findHomography(src, dst, raw_params)
+    keep = mask.ravel() > 0
+    polished, _ = cv2.findHomography(src[keep], dst[keep], 0)
+    np.testing.assert_allclose(fit.matrix, polished, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(fit.matrix, raw, rtol=1e-6, atol=1e-9)
+
+
+def test_usac_fits_the_affine_model_by_least_squares_on_its_inliers() -> None:
+    flow, _ = _with_outliers(homography_flow(AFFINE, H, W))
+    src, dst = sample_correspondences(flow, step_px=4)
+    params = PlaneParams(model="affine", robust_method="usac")
+    fit = fit_planar_motion(src, dst, params, threshold_px=0.5)
+    assert fit is not None
+    np.testing.assert_allclose(fit.matrix, AFFINE, atol=1e-4)
+
+
+def test_usac_and_the_classic_ransac_find_the_same_plane() -> None:
+    src, dst, inlier = _noisy_with_outliers(300, 0.5, seed=9)
+    found = {
+        method: fit_planar_motion(
+            src,
+            dst,
+            PlaneParams(robust_method=method),
+            threshold_px=1.0,  # type: ignore[arg-type]
+        )
+        for method in ("usac", "ransac")
+    }
+    usac, classic = found["usac"], found["ransac"]
+    assert usac is not None and classic is not None
+    # the same plane within the noise (0.3 px): the two motions agree to a fifth of a pixel
+    gap = _residuals(usac.matrix, src, _apply_all(classic.matrix, src))
+    assert float(gap[inlier].max()) < 0.2
+    assert usac.inlier_fraction >= classic.inlier_fraction - 0.01
+
+
+def _apply_all(matrix: np.ndarray, src: np.ndarray) -> np.ndarray:
+    ones = np.column_stack([src, np.ones(len(src))]).astype(np.float64)
+    mapped = ones @ matrix.T
+    return (mapped[:, :2] / mapped[:, 2:]).astype(np.float32)

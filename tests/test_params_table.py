@@ -218,7 +218,7 @@ def noisy_correspondences() -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("model", ["homography", "affine"])
-@pytest.mark.parametrize("method", ["ransac", "lmeds"])
+@pytest.mark.parametrize("method", ["usac", "ransac", "lmeds"])
 def test_the_seed_changes_the_robust_fit_and_the_same_seed_repeats_it(
     model: str, method: str
 ) -> None:

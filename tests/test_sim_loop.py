@@ -508,3 +508,32 @@ def test_a_long_turn_on_the_spot_ends() -> None:
     assert policy.step(Status.OK, law(side)).translation_m > 0  # still released
     assert policy.step(Status.OK, law(0.2)).translation_m > 0  # within 60 degrees: reset
     assert policy.step(Status.OK, law(side)).translation_m == 0.0  # a new turn on the spot
+
+
+def test_the_clearance_map_is_the_same_wherever_the_map_lies_in_memory() -> None:
+    # cv2.distanceTransform's float32 result depends on the image's memory alignment (15
+    # pixels of this map differ between alignments); distance_px snaps it to the exact
+    # distances, so two runs of one seed see the same clearance
+    import cv2
+
+    from vpcli.sim.maps import distance_px
+
+    env = corridor("left")
+    free = np.pad((~env.occupied).astype(np.uint8), 1, constant_values=0)
+    ref = distance_px(free)
+    threads = cv2.getNumThreads()
+    try:
+        for count in (1, 2):
+            cv2.setNumThreads(count)
+            for offset in range(64):
+                buf = np.zeros(free.size + 64, np.uint8)
+                moved = buf[offset : offset + free.size].reshape(free.shape)
+                moved[:] = free
+                assert np.array_equal(distance_px(moved), ref), (count, offset)
+    finally:
+        cv2.setNumThreads(threads)
+    # exact: the distance to the nearest obstacle centre is the root of a whole number
+    squared = ref**2
+    np.testing.assert_allclose(squared, np.rint(squared), rtol=0, atol=1e-9)
+    assert float(ref.max()) > 10  # a map with room to measure
+    assert np.array_equal(clearance_map(env).distance_m, clearance_map(env).distance_m)

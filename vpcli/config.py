@@ -25,7 +25,7 @@ FlowMethod = Literal["dis", "farneback", "lk"]
 DisPreset = Literal["ultrafast", "fast", "medium"]
 FlowDirection = Literal["backward", "forward"]
 MotionModel = Literal["affine", "homography"]
-RobustMethod = Literal["ransac", "lmeds", "magsac"]
+RobustMethod = Literal["usac", "ransac", "lmeds", "magsac"]
 PlaneSelection = Literal["ground", "largest"]
 TieBreak = Literal["residual", "share"]
 
@@ -168,7 +168,12 @@ class PlaneParams(_Section):
     robust_method: RobustMethod = param(
         "ransac",
         "Robust estimator of the planar motion.",
-        doc="`ransac`, `lmeds` (OpenCV's classic estimators) or `magsac` (OpenCV USAC MAGSAC++).",
+        doc="`ransac`, `lmeds`: OpenCV's classic estimators (`ransac` polishes its inliers "
+        "with Levenberg-Marquardt). `usac`: RANSAC in OpenCV's USAC framework (uniform draws "
+        "scored by their inlier count, no local optimisation), then a least-squares fit of "
+        "its inliers: as many inliers as `ransac` at a fraction of its time where few "
+        "samples fit (real footage; [benchmarks-speed.md](benchmarks-speed.md)), but other "
+        "draws, so other decisions on frames at the edge. `magsac`: OpenCV USAC MAGSAC++.",
     )
     tolerance_px: float = param(
         0.3,
@@ -240,8 +245,8 @@ class PlaneParams(_Section):
         "Seed of the robust fit: the order in which it draws the flow samples.",
         doc="0 fits the samples in grid order (the results of earlier versions); another "
         "seed shuffles them with a seeded generator before each fit, so OpenCV's RANSAC and "
-        "LMedS (whose own random generator is fixed) draw other samples; MAGSAC's sampler is "
-        "seeded with it too. Runs with the same seed are identical.",
+        "LMedS (whose own random generator is fixed) draw other samples; the USAC estimators' "
+        "sampler (`usac`, `magsac`) is seeded with it too. Runs with the same seed are identical.",
         low=0,
         high=2**31 - 1,
         flag="--seed",

@@ -64,21 +64,8 @@ def fit_planar_motion(
         src, dst = src[order], dst[order]
     m: Any
     inliers: Any
-    if params.robust_method == "magsac":
-        usac = cv2.UsacParams()
-        usac.confidence = params.ransac_confidence
-        usac.maxIterations = params.ransac_iterations
-        usac.threshold = threshold_px
-        usac.randomGeneratorState = params.seed
-        usac.sampler = cv2.SAMPLING_UNIFORM
-        usac.score = cv2.SCORE_METHOD_MAGSAC
-        usac.loMethod = cv2.LOCAL_OPTIM_SIGMA
-        usac.final_polisher = cv2.LSQ_POLISHER
-        usac.final_polisher_iterations = 10
-        if params.model == "affine":
-            m, inliers = cv2.estimateAffine2D(src, dst, usac)
-        else:
-            m, inliers = cv2.findHomography(src, dst, usac)
+    if params.robust_method in ("usac", "magsac"):
+        m, inliers = _usac_fit(src, dst, params, threshold_px)
     elif params.model == "affine":
         m, inliers = cv2.estimateAffine2D(
             src,
@@ -106,6 +93,56 @@ def fit_planar_motion(
     else:
         matrix = np.asarray(m, dtype=np.float64)
     return PlaneFit(matrix=matrix, model=params.model, inlier_fraction=float(inliers.mean()))
+
+
+def _usac_fit(
+    src: FloatArray, dst: FloatArray, params: PlaneParams, threshold_px: float
+) -> tuple[Any, Any]:
+    """Fit with OpenCV's USAC framework: ``usac`` (RANSAC, then least squares on its
+    inliers) or ``magsac`` (MAGSAC++); return (matrix, inlier mask) as OpenCV does."""
+    usac = cv2.UsacParams()
+    usac.confidence = params.ransac_confidence
+    usac.maxIterations = params.ransac_iterations
+    usac.threshold = threshold_px
+    usac.randomGeneratorState = params.seed
+    usac.sampler = cv2.SAMPLING_UNIFORM
+    if params.robust_method == "magsac":
+        usac.score = cv2.SCORE_METHOD_MAGSAC
+        usac.loMethod = cv2.LOCAL_OPTIM_SIGMA
+        usac.final_polisher = cv2.LSQ_POLISHER
+        usac.final_polisher_iterations = 10
+    else:
+        # plain RANSAC: minimal samples drawn uniformly, scored by their inlier count, the
+        # best kept (no local optimisation, no polish); the least-squares fit of its inliers
+        # follows, as the classic estimator's Levenberg-Marquardt polish does
+        usac.score = cv2.SCORE_METHOD_RANSAC
+        usac.loMethod = cv2.LOCAL_OPTIM_NULL
+        usac.final_polisher = cv2.NONE_POLISHER
+    if params.model == "affine":
+        m, inliers = cv2.estimateAffine2D(src, dst, usac)
+    else:
+        m, inliers = cv2.findHomography(src, dst, usac)
+    if params.robust_method == "usac" and m is not None and inliers is not None:
+        keep = inliers.ravel() > 0
+        if int(keep.sum()) >= 8:
+            polished = _least_squares(src[keep], dst[keep], params.model)
+            if polished is not None:
+                m = polished
+    return m, inliers
+
+
+def _least_squares(src: FloatArray, dst: FloatArray, model: str) -> npt.NDArray[np.float64] | None:
+    """Return the least-squares motion of these correspondences (3x3, or 2x3 for affine)."""
+    if model == "affine":
+        design = np.column_stack([src.astype(np.float64), np.ones(len(src))])
+        solution, *_ = np.linalg.lstsq(design, dst.astype(np.float64), rcond=None)
+        m = np.asarray(solution.T, np.float64)
+    else:
+        found, _ = cv2.findHomography(src, dst, 0)
+        if found is None:
+            return None
+        m = np.asarray(found, np.float64)
+    return m if bool(np.all(np.isfinite(m))) else None
 
 
 def planar_flow_at(

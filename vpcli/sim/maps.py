@@ -124,11 +124,24 @@ class Clearance:
         return float(top * (1 - fr) + bottom * fr)
 
 
+def distance_px(free: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64]:
+    """Return the exact distance from every nonzero pixel centre to the nearest zero one.
+
+    The same bits wherever the image lies in memory and at any OpenCV thread count.
+    """
+    dist = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    # The precise transform is exact: each distance is the root of a whole number of square
+    # pixels. Its float32 result differs by an ulp or two with where the image lies in
+    # memory (2e-6 px, a /tmp check), which made two runs of one seed differ; snapped to
+    # that whole number, the distances are the same bits always.
+    return np.asarray(np.sqrt(np.rint(np.square(dist, dtype=np.float64))), np.float64)
+
+
 def clearance_map(env: EnvMap) -> Clearance:
     """Return the distance transform of the free space (map border counts as obstacle)."""
     free = (~env.occupied).astype(np.uint8)
     padded = np.pad(free, 1, constant_values=0)
-    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+    dist = distance_px(padded)[1:-1, 1:-1]
     # distanceTransform measures to the nearest obstacle pixel centre; the obstacle's edge
     # is half a pixel nearer.
     dist_m = np.maximum(dist - 0.5, 0.0) * env.metres_per_pixel
