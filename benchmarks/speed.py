@@ -59,6 +59,19 @@ CLIP_VERSION = 1
 
 NOTES_MARKER = "<!-- notes below are kept when speed.py rewrites this file -->"
 
+REAL_CLIP = (
+    Path(__file__).resolve().parents[2] / "shared" / "realdata" / "dashcam" / "solidWhiteRight.mp4"
+)
+"""The real footage measured beside the rendered clip when it is there (a highway dashcam,
+960x540, 220 frames at 25 Hz; ../shared/realdata/README.md)."""
+
+REAL_ROWS = (
+    ("flow_real", "6. real dashcam: decode + default flow"),
+    ("csv_mcap_real", "7. real dashcam: vpcli analyze, CSV + MCAP"),
+    ("csv_mcap_real_usac", "8. real dashcam: analyze CSV + MCAP, --set plane.robust_method=usac"),
+)
+"""The rows of the real clip: key and label."""
+
 Gray = npt.NDArray[np.uint8]
 F64 = npt.NDArray[np.float64]
 
@@ -250,7 +263,7 @@ def run_decode(path: Path) -> int:
     return sum(1 for _ in decode_frames(path))
 
 
-def run_decode_flow(path: Path, preset: str) -> int:
+def run_decode_flow(path: Path, preset: str, limit: int | None = None) -> int:
     """Decode, scale as the default pipeline does, and compute the DIS flow of each pair.
 
     With the default flow confidence (``confidence.fb_check``) the pipeline estimates the
@@ -264,7 +277,7 @@ def run_decode_flow(path: Path, preset: str) -> int:
     scale = defaults.frames.scale
     prev: Gray | None = None
     n = 0
-    for gray in decode_frames(path):
+    for gray in decode_frames(path, limit):
         cur = np.asarray(
             cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA), np.uint8
         )
@@ -381,9 +394,20 @@ def timed(fn: Callable[[], int]) -> tuple[float, float]:
 
 
 def measure(
-    clip: Path, work: Path, *, repeats: int, baseline_frames: int | None, log: Callable[[str], None]
+    clip: Path,
+    work: Path,
+    *,
+    repeats: int,
+    baseline_frames: int | None,
+    log: Callable[[str], None],
+    real: Path | None = None,
+    real_frames: int | None = None,
 ) -> list[Row]:
-    """Measure every configuration, interleaved: repeat k of each runs before repeat k+1."""
+    """Measure every configuration, interleaved: repeat k of each runs before repeat k+1.
+
+    ``real``: a real clip measured too (decode + flow, analyze at the defaults and with the
+    ``usac`` estimator), over its first ``real_frames`` frames (None: all).
+    """
     from vpcli.config import DIS_PRESETS, PipelineParams
 
     default = PipelineParams().flow.dis_preset
@@ -436,6 +460,16 @@ def measure(
                 lambda p=preset: run_analyze(clip, out, ["--layers", "--dis-preset", p]),  # type: ignore[misc]
             )
         )
+    if real is not None:
+        limit = [] if real_frames is None else ["--max-frames", str(real_frames)]
+        runs: tuple[Callable[[], int], ...] = (
+            lambda: run_decode_flow(real, default, real_frames),
+            lambda: run_analyze(real, out, ["--no-rrd", *limit]),
+            lambda: run_analyze(
+                real, out, ["--no-rrd", "--set", "plane.robust_method=usac", *limit]
+            ),
+        )
+        configs += [(key, label, fn) for (key, label), fn in zip(REAL_ROWS, runs, strict=True)]
     rows = [Row(key, label, []) for key, label, _ in configs]
     run_analyze(clip, out, ["--layers", "--max-frames", "5"])  # warm up imports and caches
     for k in range(repeats):
@@ -626,7 +660,9 @@ def chart(rows: list[Row], path: Path) -> None:
     ax.grid(True, axis="x", color="#e4e4e4", lw=0.7)
     ax.set_axisbelow(True)
     runs = len(rows[0].rates) if rows else 0
-    ax.set_xlabel(f"frames per second (median of {runs} runs; 640x480 H.264 clip)")
+    real = any(r.key in dict(REAL_ROWS) for r in rows)
+    clips = "640x480 H.264 clip" + ("; rows 6-8: the real dashcam" if real else "")
+    ax.set_xlabel(f"frames per second (median of {runs} runs; {clips})")
     ax.set_title("Speed of each stage and setting")
     present = list(dict.fromkeys(kinds))
     ax.legend(
@@ -717,6 +753,7 @@ def report(
         "",
         preset_table(rows),
     ]
+    parts += real_section(rows)
     if memory:
         parts += [
             "",
@@ -739,6 +776,34 @@ def report(
     return "\n".join(parts) + "\n"
 
 
+def real_section(rows: list[Row]) -> list[str]:
+    """Return the report's lines on the real clip (none when it was not measured)."""
+    keyed = {r.key: r for r in rows}
+    if not all(key in keyed for key, _ in REAL_ROWS):
+        return []
+    flow = keyed[REAL_ROWS[0][0]]
+    lines = [
+        "",
+        "## On real footage",
+        "",
+        f"Rows 6 to 8 run the real highway dashcam clip (`{REAL_CLIP.name}` of ../shared/realdata,",
+        "960x540 at 25 Hz, processed at 480x270) in the same interleaved repeats. Few of its",
+        "flow samples fit any one plane, so the robust fits take longer than on the rendered clip.",
+        "No target is set on it; the ratios are those of row 3 on the rendered clip:",
+        "",
+        "| analyze CSV + MCAP | over decode + flow, of the medians | paired "
+        "| CPU outside the flow (ms/frame) |",
+        "|---|---:|---:|---:|",
+    ]
+    for key, label in REAL_ROWS[1:]:
+        row = keyed[key]
+        paired = statistics.median(a / b for a, b in zip(row.rates, flow.rates, strict=True))
+        outside = row.cpu_ms_per_frame - flow.cpu_ms_per_frame
+        name = label.split(": ", 1)[1]
+        lines.append(f"| {name} | {row.median / flow.median:.2f} | {paired:.2f} | {outside:.1f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse options, make the clips, measure, print and write the report."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -755,6 +820,12 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of the clips (cached) and the runs",
     )
     parser.add_argument("--no-memory", action="store_true", help="skip the peak-memory runs")
+    parser.add_argument(
+        "--no-real", action="store_true", help="skip the real dashcam clip (../shared/realdata)"
+    )
+    parser.add_argument(
+        "--real-frames", type=int, default=None, help="frames of the real clip measured (all)"
+    )
     parser.add_argument("--note", default="", help="a line on the code measured, for the report")
     parser.add_argument("--batch", action="store_true", help="also measure vpcli batch")
     parser.add_argument(
@@ -789,7 +860,18 @@ def main(argv: list[str] | None = None) -> int:
     work: Path = args.workdir
     log(f"rendering the {args.frames}-frame clip into {work} (cached)")
     clip = make_clip(work / f"drive-v{CLIP_VERSION}-{args.frames}.mp4", args.frames)
-    rows = measure(clip, work, repeats=args.repeats, baseline_frames=args.baseline_frames, log=log)
+    real = None if args.no_real or not REAL_CLIP.is_file() else REAL_CLIP
+    if real is None and not args.no_real:
+        log(f"no real clip at {REAL_CLIP}: rows 6 to 8 are left out")
+    rows = measure(
+        clip,
+        work,
+        repeats=args.repeats,
+        baseline_frames=args.baseline_frames,
+        log=log,
+        real=real,
+        real_frames=args.real_frames,
+    )
     memory: list[tuple[str, int, float]] = []
     if not args.no_memory:
         long_frames = args.frames * 10

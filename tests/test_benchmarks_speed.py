@@ -20,6 +20,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
 def test_speed_benchmark_writes_its_report(tmp_path: Path) -> None:
     out = tmp_path / "docs"
     args = ["--frames", "12", "--repeats", "1", "--out", str(out), "--workdir", str(tmp_path)]
+    args += ["--real-frames", "6"]
     done = subprocess.run(
         [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False
     )
@@ -46,6 +47,14 @@ def test_speed_benchmark_writes_its_report(tmp_path: Path) -> None:
     assert "| configuration |" in done.stdout
     chart = cv2.imread(str(out / "benchmarks-speed.png"))
     assert chart is not None and chart.shape[1] > 0
+    speed = load_script(SCRIPT, "speed_bench_for_test")
+    if speed.REAL_CLIP.is_file():  # the real dashcam's rows and their section
+        for needle in ("| 6. real dashcam: decode", "| 7. real dashcam", "## On real footage"):
+            assert needle in text
+        row = next(line for line in text.splitlines() if line.startswith("| vpcli analyze"))
+        assert 0.0 < float(row.split("|")[2]) < 5.0
+    else:
+        assert "On real footage" not in text
 
 
 def test_fast_gray_conversion_equals_ffmpeg(tmp_path: Path) -> None:
