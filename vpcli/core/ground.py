@@ -46,7 +46,7 @@ import numpy.typing as npt
 
 from vpcli.config import GroundParams, PlaneParams
 from vpcli.core.numeric import length, median
-from vpcli.core.plane import fit_planar_motion
+from vpcli.core.plane import fit_planar_motion, least_squares_homography
 from vpcli.core.records import FloatArray, PlaneFit
 
 F64 = npt.NDArray[np.float64]
@@ -157,10 +157,7 @@ def refit(samples: Samples, keep: BoolArray, plane: PlaneParams) -> F64 | None:
         out = np.eye(3)
         out[:2] = m
         return out
-    m, _ = cv2.findHomography(src, dst, 0)
-    if m is None or not np.all(np.isfinite(m)):
-        return None
-    return np.asarray(m, np.float64)
+    return least_squares_homography(src, dst)
 
 
 def horizon_and_normal(

@@ -133,16 +133,20 @@ def _usac_fit(
 
 def _least_squares(src: FloatArray, dst: FloatArray, model: str) -> npt.NDArray[np.float64] | None:
     """Return the least-squares motion of these correspondences (3x3, or 2x3 for affine)."""
-    if model == "affine":
-        design = np.column_stack([src.astype(np.float64), np.ones(len(src))])
-        solution, *_ = np.linalg.lstsq(design, dst.astype(np.float64), rcond=None)
-        m = np.asarray(solution.T, np.float64)
-    else:
-        found, _ = cv2.findHomography(src, dst, 0)
-        if found is None:
-            return None
-        m = np.asarray(found, np.float64)
+    if model != "affine":
+        return least_squares_homography(src, dst)
+    design = np.column_stack([src.astype(np.float64), np.ones(len(src))])
+    solution, *_ = np.linalg.lstsq(design, dst.astype(np.float64), rcond=None)
+    m = np.asarray(solution.T, np.float64)
     return m if bool(np.all(np.isfinite(m))) else None
+
+
+def least_squares_homography(src: FloatArray, dst: FloatArray) -> npt.NDArray[np.float64] | None:
+    """Return OpenCV's least-squares homography of these correspondences (None: none)."""
+    found, _ = cv2.findHomography(src, dst, 0)
+    if found is None or not np.all(np.isfinite(found)):
+        return None
+    return np.asarray(found, np.float64)
 
 
 def planar_flow_at(
