@@ -279,7 +279,8 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
         )
         raw.append(score_frame(plane, truth, frame_index=0, timestamp_ns=0).iou)
     assert reported == pytest.approx(float(np.mean(rectified)), abs=1e-6)
-    assert abs(float(np.mean(rectified)) - float(np.mean(raw))) > 1e-3  # it made a difference
+    # it made a difference, frame by frame (a frame without a plane scores 0 either way)
+    assert max(abs(r - w) for r, w in zip(rectified, raw, strict=True)) > 1e-3
 
     # Switched off: the coefficients are recorded, not applied, and evaluate scores as is.
     off = tmp_path / "off"
@@ -296,4 +297,9 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     result = runner.invoke(app, ["evaluate", str(pin), "--truth", str(sim / "masks"), "--json"])
     assert result.exit_code == 0, result.output
     pinhole = json.loads(result.stdout)["summary"]["mean_iou"]
-    assert reported > 0.8 and pinhole < reported - 0.2, (reported, pinhole)
+    # The simulator's clip is not the same bits from run to run: its H.264 encoding (libx264
+    # through PyAV, one thread) varies with the state of the process, while the rendered
+    # frames, masks and trajectory do not (2026-12-24). Over 21 runs of this test the rectified
+    # run scored 0.68 to 0.97 and the pinhole one 0.24 to 0.49, at least 0.29 below it: the
+    # bound was 0.8, set on one encoding.
+    assert reported > 0.6 and pinhole < reported - 0.2, (reported, pinhole)
