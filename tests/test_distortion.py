@@ -298,7 +298,7 @@ def test_evaluate_rectifies_the_truth_of_a_rectified_run(tmp_path: Path) -> None
     assert result.exit_code == 0, result.output
     pinhole = json.loads(result.stdout)["summary"]["mean_iou"]
     # The simulator's clip is not the same bits from run to run: its H.264 encoding (libx264
-    # through PyAV, one thread) varies with the state of the process, while the rendered
+    # through PyAV, one thread) varies between runs, while the rendered
     # frames, masks and trajectory do not (2026-12-24). Over 21 runs of this test the rectified
     # run scored 0.68 to 0.97 and the pinhole one 0.24 to 0.49, at least 0.29 below it: the
     # bound was 0.8, set on one encoding.
