@@ -10,7 +10,8 @@ from tests.synthetic import texture
 from vpcli.config import PipelineParams
 from vpcli.core import Pipeline, Status
 from vpcli.core.confidence import forward_backward_error, texture_strength, trusted_flow
-from vpcli.core.ground import horizon_row
+from vpcli.core.ground import Candidate, best_candidate, choose, horizon_row
+from vpcli.core.plane import PlaneFit
 
 FULL = PipelineParams().with_overrides({"frames.scale": 1.0})
 LARGEST = FULL.with_overrides({"ground.select": "largest", "plane.min_fraction": 0.0})
@@ -498,3 +499,29 @@ def test_a_motion_scored_twice_is_scored_as_once() -> None:
         fields = [f.name for f in dataclasses.fields(c) if f.name not in ("fit", "normal")]
         assert [getattr(c, f) for f in fields] == [getattr(alone, f) for f in fields]
         np.testing.assert_array_equal(c.normal, alone.normal)
+
+
+def _ranked(origin: str, support: float, *, prior: bool, samples: int = 50) -> Candidate:
+    """A valid candidate with this region support (of ``samples`` trusted region samples)."""
+    fit = PlaneFit(matrix=np.eye(3), model="homography", inlier_fraction=1.0)
+    return Candidate(fit, origin, support, samples, support, prior, None, None, None, True)
+
+
+def test_the_ground_is_the_best_of_the_candidates_the_region_supports() -> None:
+    ground = PipelineParams().ground
+    assert ground.continuity_bonus > 0.1 and ground.min_region_support == pytest.approx(0.3)
+    # the prior's candidate ranks first by its continuity bonus (0.2 + bonus against 0.32),
+    # but the region supports it too little: the supported one is the ground, not none
+    weak_prior = _ranked("prior", 0.2, prior=True)
+    fresh = _ranked("sequential", 0.32, prior=False)
+    assert best_candidate([weak_prior, fresh], ground) is weak_prior
+    assert choose([weak_prior, fresh], ground) is fresh
+    assert choose([fresh, weak_prior], ground) is fresh
+    # among supported candidates the bonus still ranks: continuity wins a close call
+    held = _ranked("prior", 0.5, prior=True)
+    assert choose([held, _ranked("region", 0.6, prior=False)], ground) is held
+    # none supported: no ground (the best is still the guess a pair is measured again with)
+    assert choose([weak_prior, _ranked("region", 0.25, prior=False)], ground) is None
+    # without evidence in the region (a textureless floor) the prior's candidate continues
+    blind = _ranked("prior", 0.0, prior=True, samples=3)
+    assert choose([blind, _ranked("region", 0.1, prior=False)], ground) is blind

@@ -339,7 +339,8 @@ class GroundParams(_Section):
         0.3,
         "Least share of the region's trusted samples the ground explains.",
         doc="A candidate that explains less is not the ground (unless it continues the "
-        "previous frame's ground).",
+        "previous frame's ground where the region holds too few trusted samples to tell); "
+        "the ground is the best of the candidates that pass.",
         low=0.0,
         high=1.0,
     )

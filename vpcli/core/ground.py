@@ -646,12 +646,14 @@ def best_candidate(found: list[Candidate], ground: GroundParams) -> Candidate | 
 
 
 def choose(found: list[Candidate], ground: GroundParams) -> Candidate | None:
-    """Return the ground among the candidates: the best-supported valid one, or None.
+    """Return the ground among the candidates: the best of those the region supports, or None.
 
-    Supports within TIE_SUPPORT_STEP of each other are equal; ``ground.tie_break`` decides
-    between them.
+    The candidates are ranked as by :func:`best_candidate` (supports within TIE_SUPPORT_STEP
+    of each other are equal; ``ground.tie_break`` decides between them), but only among
+    those that :func:`supported` accepts: a candidate that ranks first by the continuity
+    bonus and is then too poorly supported does not hide one that is supported enough.
     """
-    return supported(best_candidate(found, ground), ground)
+    return best_candidate([c for c in found if supported(c, ground) is not None], ground)
 
 
 def supported(best: Candidate | None, ground: GroundParams) -> Candidate | None:

@@ -30,8 +30,8 @@ from vpcli.core.ground import (
     needs_parallax,
     nominal_camera,
     region_mask,
-    supported,
 )
+from vpcli.core.ground import choose as choose_ground
 from vpcli.core.numeric import median
 from vpcli.core.plane import (
     clean_mask,
@@ -747,8 +747,8 @@ class Pipeline:
         )
         if parallax_needed:
             found = [needs_parallax(c, p.plane, p.ground, tol_px) for c in found]
-        guess = best_candidate(found, p.ground)
-        chosen = supported(guess, p.ground)
+        chosen = choose_ground(found, p.ground)
+        guess = chosen if chosen is not None else best_candidate(found, p.ground)
         if chosen is not None:
             self._prior, self._misses = chosen.fit.matrix, 0
             line = chosen.horizon_row_px  # the plane's vanishing line, used inside the image
