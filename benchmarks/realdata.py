@@ -8,11 +8,14 @@ Measures, per setting (the defaults and the paper's method, docs/paper.toml):
   in the top eight rows (wall);
 - the status counts of every clip;
 - with ``--strides``, the same measures at the defaults with only every k-th frame of each
-  clip: the clip at 1/k of its frame rate, k times the motion per frame.
+  clip: the clip at 1/k of its frame rate, k times the motion per frame;
+- with ``--seeds``, the defaults at each stride again with ``plane.seed`` set to each seed
+  listed: the range of every measure over the robust fit's draws.
 
     python benchmarks/realdata.py --out docs             # writes the section of benchmarks.md
     python benchmarks/realdata.py --quick                # a few frames per clip, prints only
     python benchmarks/realdata.py --out docs --strides 1,2,3   # also at lower frame rates
+    python benchmarks/realdata.py --out docs --strides 1,2,3 --seeds 0,1,2,3   # and over seeds
 
 The section between the realdata markers of docs/benchmarks.md is replaced; the overlay
 pictures go to docs/realdata-<clip>.png.
@@ -28,7 +31,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -313,22 +316,50 @@ def pct(v: float) -> str:
     return f"{100 * v:.1f} %"
 
 
+MEASURES = (
+    ("camvid", "iou_ground"),
+    ("camvid", "iou_road"),
+    ("camvid", "ok"),
+    ("dashcam", "lane_plane"),
+    ("dashcam", "sky_plane"),
+    ("dashcam", "ok"),
+    ("openbot", "lower_plane"),
+    ("openbot", "top_plane"),
+    ("openbot", "ok"),
+)
+"""The table's columns: (clip, measure); ``ok`` is the share of frames with status ok."""
+
+
+def measure_values(per: dict[str, ClipResult]) -> list[float | None]:
+    """Return one setting's value of each column of MEASURES (None: the clip was not run)."""
+    out: list[float | None] = []
+    for clip, name in MEASURES:
+        r = per.get(clip)
+        out.append(None if r is None else r.share_ok() if name == "ok" else r.mean(name))
+    return out
+
+
+def format_value(column: int, value: float) -> str:
+    """Format one column's value: an IoU with three decimals, a share as a percentage."""
+    return f"{value:.3f}" if MEASURES[column][1].startswith("iou") else pct(value)
+
+
 def measure_cells(per: dict[str, ClipResult]) -> list[str]:
     """Return the table cells of one setting's clips: CamVid, dashcam, OpenBot ('-' if absent)."""
-    c, d, o = per.get("camvid"), per.get("dashcam"), per.get("openbot")
-    cells = (
-        [f"{c.mean('iou_ground'):.3f}", f"{c.mean('iou_road'):.3f}", pct(c.share_ok())]
-        if c
-        else ["-"] * 3
-    )
-    cells += (
-        [pct(d.mean("lane_plane")), pct(d.mean("sky_plane")), pct(d.share_ok())] if d else ["-"] * 3
-    )
-    cells += (
-        [pct(o.mean("lower_plane")), pct(o.mean("top_plane")), pct(o.share_ok())]
-        if o
-        else ["-"] * 3
-    )
+    return ["-" if v is None else format_value(i, v) for i, v in enumerate(measure_values(per))]
+
+
+def range_cells(runs: Sequence[dict[str, ClipResult]]) -> list[str]:
+    """Return each column's least and greatest value over runs ('-' where a clip was not run)."""
+    cells = []
+    for i, values in enumerate(zip(*(measure_values(per) for per in runs), strict=True)):
+        known = [v for v in values if v is not None]
+        if not known:
+            cells.append("-")
+        elif min(known) == max(known):
+            cells.append(format_value(i, min(known)))
+        else:
+            cells.append(f"{format_value(i, min(known))} to {format_value(i, max(known))}")
     return cells
 
 
@@ -344,6 +375,11 @@ def kept(k: int) -> str:
     if k == 1:
         return "every frame"
     return f"every {k}{ {2: 'nd', 3: 'rd'}.get(k, 'th') }"
+
+
+def stride_label(k: int) -> str:
+    """Name the defaults at a stride: 'defaults', 'defaults, every 2nd frame', ..."""
+    return "defaults" if k == 1 else f"defaults, {kept(k)} frame"
 
 
 def stride_lines(strided: dict[int, dict[str, ClipResult]]) -> list[str]:
@@ -368,11 +404,34 @@ def stride_lines(strided: dict[int, dict[str, ClipResult]]) -> list[str]:
     return lines
 
 
+def seed_lines(seeded: dict[int, dict[int, dict[str, ClipResult]]]) -> list[str]:
+    """Return the table of the defaults' range over the robust fit's seeds, per stride."""
+    seeds = sorted({s for per in seeded.values() for s in per})
+    lines = [
+        "",
+        "### Over the robust fit's seeds",
+        "",
+        "The defaults again with `plane.seed` = " + ", ".join(str(s) for s in seeds),
+        "(`--seeds`): the robust fits draw other samples, so a pair at the edge of a decision",
+        "can go the other way, and with it the prediction and the prewarp of the pairs after",
+        "it. Each cell is the least and the greatest value over the seeds. A change whose",
+        "effect on one seed is within this range may be that of a draw.",
+        "",
+        "| frames kept " + MEASURE_HEADER,
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k in sorted(seeded):
+        runs = [seeded[k][s] for s in sorted(seeded[k])]
+        lines.append("| " + " | ".join([kept(k), *range_cells(runs)]) + " |")
+    return lines
+
+
 def markdown(
     results: dict[str, dict[str, ClipResult]],
     command: str,
     pictures: list[str],
     strided: dict[int, dict[str, ClipResult]] | None = None,
+    seeded: dict[int, dict[int, dict[str, ClipResult]]] | None = None,
 ) -> str:
     """Return the Markdown section of the results (and of the lower frame rates, if measured)."""
     lines = [
@@ -419,6 +478,8 @@ def markdown(
             lines.append(f"| {k + 1} | " + " | ".join(row) + " |")
     if strided:
         lines += stride_lines(strided)
+    if seeded:
+        lines += seed_lines(seeded)
     lines += [""]
     for pic in pictures:
         lines.append(f"![{pic}]({pic})")
@@ -452,6 +513,12 @@ def main(argv: list[str] | None = None) -> int:
         default="1",
         help="also measure the defaults on every k-th frame, for each k listed (e.g. 1,2,3)",
     )
+    parser.add_argument(
+        "--seeds",
+        default="0",
+        help="also measure the defaults at each stride with plane.seed set to each seed listed "
+        "(e.g. 0,1,2,3), and report the range",
+    )
     args = parser.parse_args(argv)
     try:
         strides = sorted({int(k) for k in args.strides.split(",")})
@@ -459,6 +526,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--strides takes whole numbers separated by commas, not {args.strides!r}")
     if not strides or strides[0] < 1:
         parser.error("--strides: each k must be at least 1")
+    try:
+        seeds = sorted({int(s) for s in args.seeds.split(",")})
+    except ValueError:
+        parser.error(f"--seeds takes whole numbers separated by commas, not {args.seeds!r}")
+    if not seeds or seeds[0] < 0 or seeds[-1] > 2**31 - 1:
+        parser.error("--seeds: each seed must be 0 to 2147483647")
     if not REALDATA.is_dir():
         print(f"no real data at {REALDATA}: nothing to measure", file=sys.stderr)
         return 0
@@ -524,10 +597,32 @@ def main(argv: list[str] | None = None) -> int:
                         truth = read_mask(clip.path.parent / "masks_ground" / f"{index:06d}.png")
                     draw_overlays(clip, panels[clip.name], args.out / name, truth)
                     pictures.append(name)
+    seeded: dict[int, dict[int, dict[str, ClipResult]]] = {}
+    if seeds != [0]:
+        base = PipelineParams()
+        for k in strides:
+            for seed in seeds:
+                if seed == 0:
+                    seeded.setdefault(k, {})[0] = strided.get(k, results.get("defaults", {}))
+                    continue
+                params = replace(base, plane=replace(base.plane, seed=seed))
+                for clip in chosen:
+                    r, _ = run_clip(params, clip, limit=limit, overlay_at=-1, stride=k)
+                    seeded.setdefault(k, {}).setdefault(seed, {})[clip.name] = r
+                    print(
+                        f"{stride_label(k) + f', seed {seed}':28s} {clip.name:8s} "
+                        + " ".join(f"{m}={r.mean(m):.3f}" for m in sorted(r.measures))
+                        + f" ok={r.share_ok():.2f}",
+                        flush=True,
+                    )
     labelled = dict(results)
     for k, per in strided.items():
         if k > 1:
             labelled[f"defaults, {kept(k)} frame"] = per
+    for k, by_seed in seeded.items():
+        for seed, per in by_seed.items():
+            if seed != 0:
+                labelled[f"{stride_label(k)}, plane.seed {seed}"] = per
     if args.json is not None:
         args.json.write_text(
             json.dumps(
@@ -548,7 +643,9 @@ def main(argv: list[str] | None = None) -> int:
         command = "python benchmarks/realdata.py --out docs"
         if args.strides != "1":
             command += f" --strides {','.join(str(k) for k in strides)}"
-        section = markdown(results, command, pictures, strided)
+        if seeds != [0]:
+            command += f" --seeds {','.join(str(s) for s in seeds)}"
+        section = markdown(results, command, pictures, strided, seeded)
         write_section(args.out / "benchmarks.md", section)
     return 0
 

@@ -64,3 +64,44 @@ def test_strides_keep_every_kth_frame_and_are_reported(tmp_path: Path) -> None:
     assert "| every 2nd | - |" in "\n".join(section)
     with pytest.raises(SystemExit):
         realdata.main(["--quick", "--strides", "0"])
+
+
+def test_seeds_run_the_defaults_again_with_each_seed_and_report_the_range(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import realdata
+    finally:
+        sys.path.pop(0)
+    drawn: list[tuple[int, int]] = []
+    run_clip = realdata.run_clip
+
+    def recording(params, clip, **kw):  # type: ignore[no-untyped-def]
+        drawn.append((params.plane.seed, kw.get("stride", 1)))
+        return run_clip(params, clip, **kw)
+
+    monkeypatch.setattr(realdata, "run_clip", recording)
+    out = tmp_path / "figures.json"
+    args = ["--quick", "--clips", "openbot", "--strides", "1,2", "--seeds", "0,5", "--json"]
+    assert realdata.main([*args, str(out)]) == 0
+    figures = json.loads(out.read_text())
+    for label in ("defaults, plane.seed 5", "defaults, every 2nd frame, plane.seed 5"):
+        assert set(figures[label]) == {"openbot"}
+    assert (5, 1) in drawn and (5, 2) in drawn
+    assert not any(seed not in (0, 5) for seed, _ in drawn)
+    # the range of each column over the runs: one value where they agree, '-' where not run
+    low, high = realdata.ClipResult("openbot"), realdata.ClipResult("openbot")
+    low.add("lower_plane", 0.5), high.add("lower_plane", 0.75)
+    low.add("top_plane", 0.1), high.add("top_plane", 0.1)
+    low.statuses["ok"] += 1
+    high.statuses["ok"] += 1
+    cells = realdata.range_cells([{"openbot": low}, {"openbot": high}])
+    assert cells[:3] == ["-", "-", "-"]
+    assert cells[6:] == ["50.0 % to 75.0 %", "10.0 %", "100.0 %"]
+    table = "\n".join(realdata.seed_lines({1: {0: {"openbot": low}, 5: {"openbot": high}}}))
+    assert "`plane.seed` = 0, 5" in table and "| every frame | - |" in table
+    with pytest.raises(SystemExit):
+        realdata.main(["--quick", "--seeds", "x"])
+    with pytest.raises(SystemExit):
+        realdata.main(["--quick", "--seeds", "-1"])
