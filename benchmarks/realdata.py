@@ -582,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
                 if ov is not None:
                     panels.setdefault(clip.name, []).append((f"defaults, {kept(k)} frame", ov))
                 print(
-                    f"{'defaults, ' + kept(k) + ' frame':28s} {clip.name:8s} "
+                    f"{stride_label(k):28s} {clip.name:8s} "
                     + " ".join(f"{m}={r.mean(m):.3f}" for m in sorted(r.measures))
                     + f" ok={r.share_ok():.2f}",
                     flush=True,
@@ -618,7 +618,7 @@ def main(argv: list[str] | None = None) -> int:
     labelled = dict(results)
     for k, per in strided.items():
         if k > 1:
-            labelled[f"defaults, {kept(k)} frame"] = per
+            labelled[stride_label(k)] = per
     for k, by_seed in seeded.items():
         for seed, per in by_seed.items():
             if seed != 0:
