@@ -554,8 +554,19 @@ def settings() -> dict[str, dict[str, object]]:
     for model in MODELS:
         for flow, overrides in FLOWS.items():
             out[f"{model} + {flow}"] = {**overrides, "plane.model": model}
+    for seed in FIT_SEEDS:
+        out[f"defaults, plane.seed {seed}"] = {"plane.seed": seed}
+        out[f"defaults + intrinsics, plane.seed {seed}"] = {
+            "plane.seed": seed,
+            WITH_INTRINSICS: True,
+        }
     out["paper (docs/paper.toml)"] = paper_overrides()
     return out
+
+
+FIT_SEEDS = (1, 2, 3)
+"""The robust fit's other seeds measured as settings of their own (the defaults' is 0): one
+pair at the edge of a decision can go the other way, and with it the pairs after it."""
 
 
 def closed_loop(
@@ -849,7 +860,9 @@ def markdown(
         "### Quality versus speed",
         "",
         "Mean IoU is over all the scenes of the run, old and new, but the held-out ones; "
-        "the next two columns split it into the first seven scenes and the new ones.",
+        "the next two columns split it into the first seven scenes and the new ones. "
+        "The settings named `plane.seed S` are the defaults with the robust fit's other "
+        "draws (the defaults' seed is 0): how far one setting's figures move between draws.",
         "",
         "| setting | mean IoU | first 7 | new | worst scene (IoU) | turn right | "
         "frames w/o plane | frames/s |",

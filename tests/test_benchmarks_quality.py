@@ -107,3 +107,18 @@ def test_held_out_scenes_are_scored_but_in_no_mean() -> None:
     assert row["mean_iou"] == left["mean_iou"] and row["worst_scene"] == "left"
     assert row["mean_iou_new"] is None
     assert "wall-drive-low" in row["wall_drive"]
+
+
+def test_the_robust_fits_other_seeds_are_settings_of_their_own() -> None:
+    quality = load_benchmark()
+    table = quality.settings()  # type: ignore[attr-defined]
+    assert table["defaults"] == {}
+    for seed in (1, 2, 3):
+        assert table[f"defaults, plane.seed {seed}"] == {"plane.seed": seed}
+        with_k = table[f"defaults + intrinsics, plane.seed {seed}"]
+        assert with_k["plane.seed"] == seed
+        assert with_k[quality.WITH_INTRINSICS] is True  # type: ignore[attr-defined]
+    # the seed reaches the pipeline's parameters as evaluate_settings builds them
+    from vpcli.config import PipelineParams
+
+    assert PipelineParams().with_overrides({"plane.seed": 2}).plane.seed == 2
