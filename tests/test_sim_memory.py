@@ -72,6 +72,55 @@ def test_the_feet_of_a_rendered_pillar_lie_on_its_near_face(
         assert hidden.any()
 
 
+def forward_motion(camera: CameraParams, gain: float) -> np.ndarray:
+    """Return a homography that moves every pixel away from the image centre by ``gain``
+    times its offset: the expansion of a forward motion, |û| = gain * the offset."""
+    cx, cy = (camera.width_px - 1) / 2.0, (camera.height_px - 1) / 2.0
+    s = 1.0 + gain
+    return np.array([[s, 0.0, (1.0 - s) * cx], [0.0, s, (1.0 - s) * cy], [0.0, 0.0, 1.0]])
+
+
+def test_the_climb_follows_the_tolerance_over_the_planar_flow() -> None:
+    from vpcli.sim.memory import GroundTest
+
+    camera = CameraParams()
+    test = GroundTest(
+        matrix=forward_motion(camera, 0.05),
+        tolerance_px=0.6,
+        tolerance_rel=0.05,
+        least_flow_px=1.2,
+    )
+    cx, cy = (camera.width_px - 1) / 2.0, (camera.height_px - 1) / 2.0
+    # 40 px below the centre: |û| = 2 px; 100 px: 5 px; 10 px: 0.5 px, below the least flow
+    pixels = np.array([[cx, cy + 40.0], [cx, cy + 100.0], [cx + 10.0, cy]])
+    np.testing.assert_allclose(
+        test.climb(pixels), [0.05 + 0.6 / 2.0, 0.05 + 0.6 / 5.0, 0.05 + 0.6 / 1.2], rtol=1e-5
+    )
+
+
+def test_feet_are_taken_nearer_along_their_rays_by_the_climb() -> None:
+    from vpcli.sim.memory import GroundTest
+
+    camera = CameraParams(forward_offset_m=0.1)
+    memory = memory_for(camera)
+    plane = np.full((camera.height_px, camera.width_px), 255, np.uint8)
+    plane[: camera.height_px - 60, 100:220] = 0  # an obstacle down to row 179
+    test = GroundTest(
+        matrix=forward_motion(camera, 0.05), tolerance_px=0.6, tolerance_rel=0.05, least_flow_px=0.6
+    )
+    seen = memory.feet(plane)
+    nearer = memory.feet(plane, test=test)
+    assert len(seen) == len(nearer) > 100
+    # the same rays from the camera, shortened by 1 + r at each foot's pixel
+    pixels = memory.foot_pixels(plane)
+    assert len(pixels) == len(seen) and (np.abs(pixels[:, 1] - 179.0) <= 7.0).all()
+    factor = 1.0 / (1.0 + test.climb(pixels))
+    ahead = seen[:, 0] - camera.forward_offset_m
+    np.testing.assert_allclose(nearer[:, 0] - camera.forward_offset_m, ahead * factor, rtol=1e-9)
+    np.testing.assert_allclose(nearer[:, 1], seen[:, 1] * factor, rtol=1e-9)
+    assert (factor < 0.9).all() and (factor > 0.7).all()
+
+
 def test_no_feet_on_open_floor_with_a_fifth_of_the_plane_flipped() -> None:
     # at the simulator's processing size (160 x 120: a 7 x 7 box), where the few pixels of
     # a corner would fill a reflected box often enough to be taken for an obstacle
@@ -226,11 +275,22 @@ def test_the_loop_remembers_the_pillar_ahead_where_it_stands() -> None:
     assert all(s.remembered_m is not None for s in steps) and not any(s.refused for s in steps)
     last = steps[-1].remembered_m
     assert last is not None and len(last) > 20
-    # the feet come from the detected plane, which reaches a little up the pillar's base
-    # (its foot moves like the floor within the tolerance): 7-23 cm beyond the face
+    # the feet come from the detected plane, which reaches up the pillar's base (its foot
+    # moves like the floor within the tolerance, and the flow carries the floor's motion up
+    # the face): taken nearer by the test's climb, they lie 0-15 cm beyond the face
     assert (last[:, 0] > 5.78).all()  # none in the free floor before the pillar
     near = (last[:, 0] < 6.1) & (last[:, 1] > 1.5) & (last[:, 1] < 2.05)
     assert near.mean() > 0.8
+    in_front = last[(last[:, 1] > 1.5) & (last[:, 1] < 2.05), 0]
+    assert np.median(in_front) < 5.87
+    # without the climb the same feet lie 9-24 cm beyond it
+    plain = SimParams(steps=5, memory_climb=False)
+    rng = np.random.default_rng(0)
+    unclimbed = list(run(env, plain, sim_pipeline_params(), rng=rng, start=Pose(5.0, 1.775, 0.0)))
+    far = unclimbed[-1].remembered_m
+    assert far is not None
+    beyond = far[(far[:, 1] > 1.5) & (far[:, 1] < 2.05), 0]
+    assert np.median(beyond) > np.median(in_front) + 0.05
     off = SimParams(steps=2, memory=False)
     rng = np.random.default_rng(0)
     assert all(s.remembered_m is None for s in run(env, off, sim_pipeline_params(), rng=rng))

@@ -1113,6 +1113,18 @@ class SimParams:
         "and forgot the pillar beside the robot (docs/simulate.md). Off: the memory keeps "
         "what it knew over such pairs (the robot's own command tells it had T = 0).",
     )
+    memory_climb: bool = param(
+        True,
+        "With `memory`, take each foot nearer by the plane test's climb up a face.",
+        doc="A face standing on the floor passes the plane test up to where its flow differs "
+        "from the floor's behind it by the tolerance, so the plane climbs it and a foot taken "
+        "from the plane lies too far: up to (1 + r) times along its ray, with r = "
+        "`plane.tolerance_rel` + `plane.tolerance_px` / |û| at the foot (|û| at least "
+        "`ground.min_parallax_px`). The foot is taken that much nearer: where the face can "
+        "stand at the nearest. The flow's own smoothing carries the plane further up a face "
+        "than that (docs/simulate.md); this part follows from the test. Off: the foot where "
+        "the plane ends.",
+    )
     memory_margin_m: float = param(
         0.08,
         "With `memory`, the least gap a step may leave between the disc and a remembered foot.",

@@ -17,10 +17,10 @@ import numpy.typing as npt
 from vpcli.config import PipelineParams
 from vpcli.config import SimParams as SimParams
 from vpcli.config import TrialParams as TrialParams
-from vpcli.core.pipeline import Pipeline, PlaneHook
+from vpcli.core.pipeline import PairStart, Pipeline, PlaneHook
 from vpcli.core.records import FrameResult, ImageU8
 from vpcli.sim.maps import Clearance, EnvMap, Pose, clearance_map
-from vpcli.sim.memory import SideMemory, to_world
+from vpcli.sim.memory import GroundTest, SideMemory, to_world
 from vpcli.sim.policy import RobotPolicy
 from vpcli.sim.render import RenderedFrame, Renderer, camera_intrinsics
 from vpcli.sim.robot import first_contact, move
@@ -107,6 +107,20 @@ def seeing(hook: PlaneHook | None, seen: list[ImageU8]) -> PlaneHook:
         return out
 
     return look
+
+
+def ground_test(pair: PairStart, params: PipelineParams, width_px: int) -> GroundTest | None:
+    """Return the plane test of a begun pair at its processed width (None: no ground)."""
+    if pair.fit is None:
+        return None
+    ref = params.plane.tolerance_ref_width_px
+    scale = width_px / ref if ref > 0 else 1.0
+    return GroundTest(
+        matrix=pair.fit.matrix,
+        tolerance_px=params.plane.tolerance_px * scale,
+        tolerance_rel=params.plane.tolerance_rel,
+        least_flow_px=params.ground.min_parallax_px * scale,
+    )
 
 
 def side_memory(env: EnvMap, sim: SimParams, pipeline: Pipeline) -> SideMemory:
@@ -206,7 +220,8 @@ def run(
         remembered, side = None, None
         if memory is not None:
             if seen and pair is not None and (translated or sim.memory_after_spot_turns):
-                memory.observe(seen[-1], cut_rows=pair.cut_rows)
+                test = ground_test(pair, params, seen[-1].shape[1]) if sim.memory_climb else None
+                memory.observe(seen[-1], cut_rows=pair.cut_rows, test=test)
             side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
             if side is not None:
                 cmd = policy.refuse(cmd, side)

@@ -13,6 +13,7 @@ method's: the core pipeline keeps no such state.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -20,6 +21,7 @@ import numpy.typing as npt
 
 from vpcli.config import CameraParams
 from vpcli.core.camera import CameraIntrinsics
+from vpcli.core.plane import planar_flow_at
 from vpcli.core.records import ImageU8
 
 F64 = npt.NDArray[np.float64]
@@ -30,6 +32,36 @@ height (7 px at 120 rows): the plane error's scattered flipped pixels are not ob
 (20 % flipped fill 0.6 of a 7 x 7 box with a chance of 3e-10)."""
 FOOT_SHARE = 0.6
 """Share of obstacle pixels in that box from which a pixel counts as solid obstacle."""
+
+
+@dataclass(frozen=True)
+class GroundTest:
+    """The plane test of the pair a plane image comes from: the ground's motion and tolerance.
+
+    A face standing on the floor passes that test up to where its flow differs from the
+    floor's seen at the same pixel by the tolerance: a face point at depth Z and the floor
+    point behind it on the same ray, at Z', differ by |û| (Z'/Z - 1) under the camera's
+    translation, so the plane climbs the face up to Z' = (1 + r) Z with
+    r = tolerance_rel + tolerance_px / |û|, and a foot taken from the plane lies that much
+    too far along its ray (docs/simulate.md, "The side memory").
+    """
+
+    matrix: F64
+    """The ground's motion, from the plane image's pixels to the other frame's."""
+    tolerance_px: float
+    """The test's absolute tolerance at the plane image's size."""
+    tolerance_rel: float
+    least_flow_px: float
+    """The least |û| the climb is worked out with (``ground.min_parallax_px`` at this size):
+    below it the test tells nothing, and the climb would have no bound."""
+
+    def climb(self, pixels: F64) -> F64:
+        """Return r at the pixels (N, 2: column, row): a foot there is up to 1 + r too far."""
+        xs = pixels[:, 0].astype(np.float32)
+        ys = pixels[:, 1].astype(np.float32)
+        ux, uy = planar_flow_at(self.matrix, xs, ys)
+        flow = np.maximum(np.hypot(ux, uy).astype(np.float64), self.least_flow_px)
+        return np.asarray(self.tolerance_rel + self.tolerance_px / flow, np.float64)
 
 
 class SideMemory:
@@ -66,16 +98,17 @@ class SideMemory:
         self._k1 = intrinsics.distortion[0] if intrinsics.has_distortion else 0.0
         """The radial distortion of the plane images: none once the pipeline rectified them."""
 
-    def observe(self, plane: ImageU8, *, cut_rows: int = 0) -> None:
+    def observe(self, plane: ImageU8, *, cut_rows: int = 0, test: GroundTest | None = None) -> None:
         """Replace what the view now shows: forget the points in it, add the feet it shows.
 
         ``cut_rows`` top rows are beyond the ground's horizon (``PairStart.cut_rows``): not
         plane, but not seen as obstacle either, so they neither show feet nor free floor.
+        ``test``: the pair's plane test, whose climb up a face the feet are taken nearer by.
         """
         if len(self.points):
             keep = ~self.in_view(self.points, from_row=cut_rows)
             self._keep(keep)
-        feet = self.feet(plane, cut_rows=cut_rows)
+        feet = self.feet(plane, cut_rows=cut_rows, test=test)
         self.points = np.concatenate([self.points, feet])
         self.ages = np.concatenate([self.ages, np.zeros(len(feet), np.int64)])
         self.travelled_m = np.concatenate([self.travelled_m, np.zeros(len(feet))])
@@ -125,12 +158,31 @@ class SideMemory:
         nearest = self.points[hit][int(np.argmin(after[hit]))]
         return 1 if nearest[1] >= 0.0 else -1
 
-    def feet(self, plane: ImageU8, *, cut_rows: int = 0) -> F64:
+    def feet(self, plane: ImageU8, *, cut_rows: int = 0, test: GroundTest | None = None) -> F64:
         """Return the floor points where solid obstacle stands lowest in each column of the
         plane image (255 plane), up to ``range_m`` ahead; the bottom row where it reaches it.
 
         Not in the ``cut_rows`` top rows: the box filter sees only the rows below them.
+        With the pair's plane ``test``, each point is taken nearer along its ray by the
+        test's climb up a face (``GroundTest``): at the nearest the face can stand.
         """
+        pixels = self.foot_pixels(plane, cut_rows=cut_rows)
+        if not len(pixels):
+            return np.zeros((0, 2))
+        points, seen = self._to_floor(pixels)
+        if test is not None and len(points):
+            # the camera-centred floor vector of each foot, shortened by the climb
+            ahead = points[:, 0] - self.camera.forward_offset_m
+            factor = 1.0 / (1.0 + test.climb(pixels[seen]))
+            points = np.stack(
+                [ahead * factor + self.camera.forward_offset_m, points[:, 1] * factor], axis=1
+            )
+        near: F64 = points[np.hypot(*points.T) <= self.range_m]
+        return near
+
+    def foot_pixels(self, plane: ImageU8, *, cut_rows: int = 0) -> F64:
+        """Return the pixels (N, 2: column, row) where solid obstacle stands lowest in each
+        column of the plane image, in the rows that can see the floor up to ``range_m``."""
         h = plane.shape[0]
         far = self._row_at(self.range_m + abs(self.camera.forward_offset_m))
         top = 0 if self._k1 else max(0, min(h - 1, math.floor(far)))
@@ -146,15 +198,14 @@ class SideMemory:
         found = solid.any(axis=0)
         rows = top + (solid.shape[0] - 1 - np.argmax(solid[::-1], axis=0))
         cols = np.flatnonzero(found).astype(np.float64)
-        if not len(cols):
-            return np.zeros((0, 2))
-        pixels = np.stack([cols, rows[found].astype(np.float64)], axis=1)
-        points = self.to_floor(pixels)
-        near: F64 = points[np.hypot(*points.T) <= self.range_m]
-        return near
+        return np.stack([cols, rows[found].astype(np.float64)], axis=1)
 
     def to_floor(self, pixels: F64) -> F64:
         """Return the floor points the pixels (N, 2: column, row) below the horizon see."""
+        return self._to_floor(pixels)[0]
+
+    def _to_floor(self, pixels: F64) -> tuple[F64, npt.NDArray[np.bool_]]:
+        """Return the floor points the pixels below the horizon see, and which pixels those are."""
         k = self.intrinsics
         matrix = np.array([[k.fx_px, 0, k.cx_px], [0, k.fy_px, k.cy_px], [0, 0, 1]], np.float64)
         dist = np.array([self._k1, 0.0, 0.0, 0.0, 0.0])
@@ -164,7 +215,7 @@ class SideMemory:
         ok = down > 1e-6
         t = self.camera.height_m / down[ok]
         ahead = t * (math.cos(self._pitch) - yn[ok] * math.sin(self._pitch))
-        return np.stack([ahead + self.camera.forward_offset_m, -t * xn[ok]], axis=1)
+        return np.stack([ahead + self.camera.forward_offset_m, -t * xn[ok]], axis=1), ok
 
     def in_view(self, points: F64, *, from_row: int = 0) -> npt.NDArray[np.bool_]:
         """Return which floor points (robot frame) the camera sees, up to ``range_m``, in the
