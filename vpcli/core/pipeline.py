@@ -394,7 +394,7 @@ class Pipeline:
         # (every pixel of t has a source in t-1 under forward motion); see refine.py
         backward = p.flow.direction == "backward"
         a, b = (cur, prev) if backward else (prev, cur)
-        scale = self._tolerance_scale(cur.shape[1])
+        scale = self.tolerance_scale(cur.shape[1])
         predicted = None
         if p.flow.prewarp and p.ground.select != "largest":
             ground = self._prewarp_by(sequence)
@@ -432,7 +432,7 @@ class Pipeline:
         a, b, predicted = m.a, m.b, m.predicted
         flow, check, src, dst, threshold = m.flow, m.check, m.src, m.dst, m.threshold_px
         h, w = m.cur.shape
-        scale = self._tolerance_scale(w)
+        scale = self.tolerance_scale(w)
         tol_px = p.plane.tolerance_px * scale
         start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
         chosen: Candidate | None = None
@@ -529,7 +529,7 @@ class Pipeline:
         frame_index, timestamp_ns = start.frame_index, start.timestamp_ns
         backward = p.flow.direction == "backward"
         h, w = cur.shape
-        tol_px = p.plane.tolerance_px * self._tolerance_scale(w)
+        tol_px = p.plane.tolerance_px * self.tolerance_scale(w)
         if fit is None:
             untrusted = trusted_px is not None and float(trusted_px.mean()) < MIN_TRUSTED_SHARE
             reason = Reason.NO_FLOW if start.samples < 8 or untrusted else Reason.NO_GROUND
@@ -580,7 +580,7 @@ class Pipeline:
                 rival,
                 trusted_px,
                 ground=p.ground,
-                tolerance_scale=self._tolerance_scale(w),
+                tolerance_scale=self.tolerance_scale(w),
             )
         if trusted_px is not None and p.plane.clean_px > 0:
             plane = clean_mask(plane, p.plane.clean_px)
@@ -669,7 +669,7 @@ class Pipeline:
         n = res.normal
         return (float(n[0]), float(n[1]), float(n[2])), float(res.pitch_rad)
 
-    def _tolerance_scale(self, width_px: int) -> float:
+    def tolerance_scale(self, width_px: int) -> float:
         """Return the factor of the absolute tolerance: processed width / reference width."""
         ref = self.params.plane.tolerance_ref_width_px
         return width_px / ref if ref > 0 else 1.0
@@ -685,7 +685,7 @@ class Pipeline:
             flow=flow,
             reverse=estimator(b, a) if c.fb_check else None,
             texture=texture_strength(a) if c.texture_min > 0.0 else None,
-            fb_tolerance_px=c.fb_tolerance_px * self._tolerance_scale(a.shape[1]),
+            fb_tolerance_px=c.fb_tolerance_px * self.tolerance_scale(a.shape[1]),
             fb_tolerance_rel=c.fb_tolerance_rel,
             texture_min=c.texture_min,
         )
@@ -725,7 +725,7 @@ class Pipeline:
                 samples,
                 plane=p.plane,
                 threshold_px=threshold_px,
-                tolerance_scale=self._tolerance_scale(shape[1]),
+                tolerance_scale=self.tolerance_scale(shape[1]),
                 shape=shape,
                 region_top=p.ground.region[2],
                 margin_px=p.ground.rival_margin_px,

@@ -109,12 +109,12 @@ def seeing(hook: PlaneHook | None, seen: list[ImageU8]) -> PlaneHook:
     return look
 
 
-def ground_test(pair: PairStart, params: PipelineParams, width_px: int) -> GroundTest | None:
+def ground_test(pair: PairStart, pipeline: Pipeline, width_px: int) -> GroundTest | None:
     """Return the plane test of a begun pair at its processed width (None: no ground)."""
     if pair.fit is None:
         return None
-    ref = params.plane.tolerance_ref_width_px
-    scale = width_px / ref if ref > 0 else 1.0
+    scale = pipeline.tolerance_scale(width_px)
+    params = pipeline.params
     return GroundTest(
         matrix=pair.fit.matrix,
         tolerance_px=params.plane.tolerance_px * scale,
@@ -220,7 +220,7 @@ def run(
         remembered, side = None, None
         if memory is not None:
             if seen and pair is not None and (translated or sim.memory_after_spot_turns):
-                test = ground_test(pair, params, seen[-1].shape[1]) if sim.memory_climb else None
+                test = ground_test(pair, pipeline, seen[-1].shape[1]) if sim.memory_climb else None
                 memory.observe(seen[-1], cut_rows=pair.cut_rows, test=test)
             side = memory.blocking_side(cmd.translation_m, cmd.rotation_rad)
             if side is not None:
