@@ -175,3 +175,22 @@ def test_group_medians_are_numpys_medians_per_label() -> None:
                 assert medians[k] == pytest.approx(float(np.median(mine)), abs=1e-6)
             else:
                 assert np.isnan(medians[k])
+
+
+def test_group_medians_of_few_labels_are_those_of_the_sorted_path_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from vpcli.core import beyond
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        n = int(rng.integers(1, 6))
+        labels = rng.integers(0, n, int(rng.integers(1, 400)))
+        values = rng.normal(size=len(labels)).astype(np.float32)
+        values[rng.random(len(values)) < 0.1] = np.nan
+        few, few_counts = group_medians(labels, values, n)
+        monkeypatch.setattr(beyond, "FEW_GROUPS", 0)
+        many, many_counts = group_medians(labels, values, n)
+        monkeypatch.setattr(beyond, "FEW_GROUPS", 8)
+        assert few.tobytes() == many.tobytes()
+        assert np.array_equal(few_counts, many_counts)

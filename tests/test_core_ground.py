@@ -387,7 +387,7 @@ def test_a_pure_turn_has_a_rotation_and_no_horizon_without_a_warning() -> None:
     assert on_points == (None, None, None)
 
 
-def test_the_flow_check_at_the_samples_is_the_check_everywhere_there() -> None:
+def test_the_flow_check_at_the_samples_reads_the_check_everywhere_worked_out_once() -> None:
     from vpcli.core.confidence import FlowCheck, texture_strength
 
     rng = np.random.default_rng(6)
@@ -395,10 +395,55 @@ def test_the_flow_check_at_the_samples_is_the_check_everywhere_there() -> None:
     flow = (np.float32([2.5, 1.0]) + rng.normal(0.0, 0.3, (240, 320, 2))).astype(np.float32)
     reverse = (np.float32([-2.5, -1.0]) + rng.normal(0.0, 0.3, flow.shape)).astype(np.float32)
     check = FlowCheck(flow, reverse, texture_strength(image), 0.5, 0.1, 2.0)
-    everywhere = check.everywhere()
     iy, ix = (a.ravel() for a in np.mgrid[2:240:4, 1:320:3])
-    assert np.array_equal(check.at(ix, iy), everywhere[iy, ix])
+    at = check.at(ix, iy)  # the samples first, as the choice of the ground asks
+    everywhere = check.everywhere()
+    assert np.array_equal(at, everywhere[iy, ix])
     assert 0.05 < everywhere.mean() < 0.95  # both answers occur
+    assert check.everywhere() is everywhere and not everywhere.flags.writeable
+    fb = forward_backward_error(flow, reverse)
+    expected = trusted_flow(
+        fb,
+        flow,
+        texture_strength(image),
+        fb_tolerance_px=0.5,
+        fb_tolerance_rel=0.1,
+        texture_min=2.0,
+    )
+    assert np.array_equal(everywhere, expected)
+
+
+def test_samples_keep_the_residuals_of_each_motion_bit_for_bit() -> None:
+    from vpcli.core.ground import Samples, planar_residual
+
+    rng = np.random.default_rng(21)
+    src = (rng.random((500, 2)) * [320, 240]).astype(np.float32)
+    dst = (src + rng.normal(0.0, 2.0, src.shape)).astype(np.float32)
+    samples = Samples(src, dst, np.ones(len(src), bool), src[:, 1] > 120)
+    matrix = floor_homography()
+    res, mag = samples.residual(matrix)
+    expected_res, expected_mag = planar_residual(matrix, src, dst)
+    assert res.tobytes() == expected_res.tobytes() and mag.tobytes() == expected_mag.tobytes()
+    assert samples.residual(matrix.copy())[0] is res  # kept per motion, not per array
+    assert not res.flags.writeable and not mag.flags.writeable
+    part = samples.region
+    sub_res, sub_mag = planar_residual(matrix, src[part], dst[part])
+    assert res[part].tobytes() == sub_res.tobytes() and mag[part].tobytes() == sub_mag.tobytes()
+    other = samples.residual(np.eye(3))[0]
+    assert not np.array_equal(other, res)
+
+
+def test_the_photometric_agreement_is_the_photometric_error_under_the_tolerance() -> None:
+    from vpcli.core.confidence import photometric_agrees, photometric_error
+
+    cur = texture(60, 80, seed=3)
+    shift = np.array([[1.0, 0.0, 6.5], [0.0, 1.0, -2.25], [0.0, 0.0, 1.0]])
+    prev = cv2.warpAffine(cur, shift[:2], (80, 60))  # cur's pixels, some from outside prev
+    error = photometric_error(cur, prev, shift)
+    assert np.isinf(error).any() and (error < 6.0).any() and (error > 6.0).any()
+    for tolerance in (0.0, 6.0, 30.0, 255.0, 2e5):
+        agrees = photometric_agrees(cur, prev, shift, tolerance)
+        assert np.array_equal(agrees, error < tolerance)
 
 
 def test_planar_residuals_convert_as_nan_to_num_did() -> None:
@@ -425,8 +470,6 @@ def test_texture_strength_is_the_smaller_eigenvalue_of_the_structure_tensor() ->
 
 
 def test_forward_backward_error_follows_the_reverse_flow_sampled_bilinearly() -> None:
-    from vpcli.core.confidence import forward_backward_error_at
-
     rng = np.random.default_rng(12)
     flow = rng.normal(0.0, 2.0, (30, 40, 2)).astype(np.float32)
     # a reverse flow linear in the pixel: sampled bilinearly anywhere it is exact (OpenCV's
@@ -440,28 +483,6 @@ def test_forward_backward_error_follows_the_reverse_flow_sampled_bilinearly() ->
     back = np.array([0.1 * tx - 1.0, -0.05 * ty + 0.5])
     assert float(err[y, x]) == pytest.approx(float(np.hypot(*(flow[y, x] + back))), abs=0.01)
     assert np.isinf(err[np.rint(xs + flow[..., 0]) > 45]).all()  # lands outside the frame
-    at = forward_backward_error_at(flow, reverse, np.array([x, 39]), np.array([y, 0]))
-    np.testing.assert_allclose(at, [err[y, x], err[0, 39]], rtol=1e-5)
-
-
-def test_forward_backward_error_everywhere_is_the_error_at_each_pixel_bit_for_bit() -> None:
-    """The whole frame (the plane test) and the samples (the ground's choice) agree exactly."""
-    from vpcli.core.confidence import forward_backward_error_at
-
-    rng = np.random.default_rng(14)
-    flow = rng.normal(0.0, 3.0, (24, 32, 2)).astype(np.float32)
-    reverse = rng.normal(0.0, 3.0, (24, 32, 2)).astype(np.float32)
-    err = forward_backward_error(flow, reverse)
-    iy, ix = (v.ravel() for v in np.mgrid[0:24, 0:32])
-    at = forward_backward_error_at(flow, reverse, ix, iy)
-    assert np.array_equal(at.view(np.uint32), err.ravel().view(np.uint32))
-    assert np.isinf(err).any() and np.isfinite(err).any()  # both kinds are compared
-    # another frame size after this one (the pixel grid is kept per size)
-    small_flow, small_reverse = flow[:20, :30].copy(), reverse[:20, :30].copy()
-    small = forward_backward_error(small_flow, small_reverse)
-    iy, ix = (v.ravel() for v in np.mgrid[0:20, 0:30])
-    at = forward_backward_error_at(small_flow, small_reverse, ix, iy)
-    assert np.array_equal(at.view(np.uint32), small.ravel().view(np.uint32))
 
 
 def test_a_motion_scored_twice_is_scored_as_once() -> None:

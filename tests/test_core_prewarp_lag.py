@@ -60,8 +60,10 @@ def test_the_lag_changes_the_prewarp_only() -> None:
     one = measured_pairs(Pipeline(lagged(1)), images)
     two = measured_pairs(Pipeline(lagged(2)), images)
     # the first two pairs are measured alike; from the third on the prediction is older
-    assert np.array_equal(one[0].flow, two[0].flow) and np.array_equal(one[1].flow, two[1].flow)
-    assert not np.array_equal(one[2].flow, two[2].flow)
+    assert np.array_equal(one[0].flows.flow, two[0].flows.flow) and np.array_equal(
+        one[1].flows.flow, two[1].flows.flow
+    )
+    assert not np.array_equal(one[2].flows.flow, two[2].flows.flow)
     assert not np.array_equal(one[2].predicted.matrix, two[2].predicted.matrix)  # type: ignore[union-attr]
 
 
@@ -139,9 +141,9 @@ def test_a_new_frame_size_starts_the_ground_afresh() -> None:
     assert before[-1].predicted is not None
     assert after[0].first and after[0].predicted is None  # no prewarp by another size's ground
     fresh = measured_pairs(Pipeline(lagged(1)), big)
-    assert [np.array_equal(x.flow, y.flow) for x, y in zip(after, fresh, strict=True)] == [
-        True
-    ] * len(fresh)
+    assert [
+        np.array_equal(x.flows.flow, y.flows.flow) for x, y in zip(after, fresh, strict=True)
+    ] == [True] * len(fresh)
 
 
 @pytest.mark.parametrize("lag", [1, 2])
@@ -204,3 +206,28 @@ def test_the_run_waits_for_the_last_pair_where_the_earlier_has_no_ground() -> No
     summary, error = run_analysis(frames, threaded, [sink])
     assert error is None and summary.frames_analysed == 9
     assert [fingerprint(r) for r in sink.results] == [fingerprint(r) for r in expected[1:]]
+
+
+def test_measuring_a_pair_computes_its_flows_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The frames' thread sets the pace with its flows: the flow check and the samples are
+    worked out by ``choose``, in the choosing thread."""
+    from vpcli.core import pipeline as core
+
+    calls: list[str] = []
+    texture = core.texture_strength
+
+    def counted(image: np.ndarray) -> np.ndarray:
+        calls.append(threading.current_thread().name)
+        return texture(image)
+
+    monkeypatch.setattr(core, "texture_strength", counted)
+    pipeline = Pipeline(PipelineParams())
+    images = perspective_floor_frames(3, 10.0)
+    assert pipeline.measure(images[0], frame_index=0, timestamp_ns=0) is None
+    measured = pipeline.measure(images[1], frame_index=1, timestamp_ns=1)
+    assert measured is not None and measured.flows.reverse is not None and calls == []
+    done: list[PairStart] = []
+    worker = threading.Thread(target=lambda: done.append(pipeline.choose(measured)), name="c")
+    worker.start()
+    worker.join()
+    assert calls == ["c"] and done[0].check is not None

@@ -32,6 +32,10 @@ from vpcli.core.records import FloatArray, ImageU8
 MIN_PATCH_PX = 4
 """Smaller patches are left as they are (too few pixels for a median)."""
 
+FEW_GROUPS = 8
+"""Up to this many labels, each label's median is a partition of its own values; more are
+sorted together. The same medians either way."""
+
 
 def relative_residual(
     flow: FloatArray, ux: FloatArray, uy: FloatArray
@@ -59,6 +63,17 @@ def group_medians(
     """Return, per label 0 to n-1, the median of its finite values (NaN: none) and their count."""
     finite = np.isfinite(values)
     lab, val = labels[finite], values[finite]
+    present = np.flatnonzero(np.bincount(lab, minlength=n)) if len(lab) else lab[:0]
+    if len(present) <= FEW_GROUPS:  # the usual one or two patches: a partition each
+        medians = np.full(n, np.nan, np.float32)
+        counts = np.zeros(n, np.intp)
+        for group in present:
+            own = val if len(present) == 1 else val[lab == group]
+            low, high = (len(own) - 1) // 2, len(own) // 2
+            part = np.partition(own, (low, high))
+            medians[group] = (part[low] + part[high]) * np.float32(0.5)
+            counts[group] = len(own)
+        return medians, counts
     order = np.lexsort((val, lab))
     lab, val = lab[order], val[order]
     counts = np.bincount(lab, minlength=n)
@@ -98,9 +113,9 @@ def label_beyond(
         return plane
     ux_full = np.broadcast_to(ux, (h, w))
     uy_full = np.broadcast_to(uy, (h, w))
-    inside = enclosed[labels]
-    at = labels[inside]
-    rel, cross = relative_residual(flow[inside], ux_full[inside], uy_full[inside])
+    iy, ix = _pixels_of(labels, enclosed)
+    at = labels[iy, ix]
+    rel, cross = relative_residual(flow[iy, ix], ux_full[iy, ix], uy_full[iy, ix])
     along, counts = group_medians(at, rel, len(enclosed))
     across, _ = group_medians(at, cross, len(enclosed))
     with np.errstate(invalid="ignore"):
@@ -111,3 +126,13 @@ def label_beyond(
     out: ImageU8 = plane.copy()
     out[take[labels]] = PLANE
     return out
+
+
+def _pixels_of(
+    labels: npt.NDArray[np.int32], chosen: npt.NDArray[np.bool_]
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Return the rows and columns of the pixels whose label is chosen, in row-major order."""
+    which = np.flatnonzero(chosen)
+    inside = labels == which[0] if len(which) == 1 else chosen[labels]
+    rows, cols = np.nonzero(inside)
+    return rows, cols

@@ -32,17 +32,6 @@ def forward_backward_error(flow: FloatArray, reverse: FloatArray) -> FloatArray:
     return _round_trip(flow, np.add(flow, _pixel_grid(h, w)), reverse)
 
 
-def forward_backward_error_at(
-    flow: FloatArray, reverse: FloatArray, ix: npt.NDArray[np.intp], iy: npt.NDArray[np.intp]
-) -> FloatArray:
-    """Return :func:`forward_backward_error` at the pixels (ix, iy) only: the same values."""
-    at = flow[iy, ix]
-    maps = np.empty((len(at), 2), np.float32)
-    np.add(ix.astype(np.float32), at[:, 0], out=maps[:, 0])
-    np.add(iy.astype(np.float32), at[:, 1], out=maps[:, 1])
-    return _round_trip(at, maps, reverse)
-
-
 @functools.lru_cache(maxsize=4)
 def _pixel_grid(h: int, w: int) -> FloatArray:
     """Return the (H, W, 2) float32 pixel coordinates (x, y), read-only (cached per size)."""
@@ -120,6 +109,37 @@ def photometric_error(
     difference is averaged over a ``window_px`` box. Pixels that come from outside ``prev``
     get +inf.
     """
+    diff = _photometric_difference(cur, prev, cur_to_prev, window_px)
+    return np.asarray(np.where(diff > OUTSIDE_DIFFERENCE, np.inf, diff), np.float32)
+
+
+OUTSIDE_DIFFERENCE = 1e5
+"""A mean difference above this comes from outside the warped frame (its border is -1e6)."""
+
+
+def photometric_agrees(
+    cur: ImageU8,
+    prev: ImageU8,
+    cur_to_prev: npt.NDArray[np.float64],
+    tolerance: float,
+    *,
+    window_px: int = 5,
+) -> BoolArray:
+    """Return ``photometric_error(...) < tolerance`` without turning the outside into +inf.
+
+    The same answer for a tolerance up to OUTSIDE_DIFFERENCE: a difference from outside is
+    above it either way.
+    """
+    diff = _photometric_difference(cur, prev, cur_to_prev, window_px)
+    if tolerance > OUTSIDE_DIFFERENCE:
+        diff = np.where(diff > OUTSIDE_DIFFERENCE, np.float32(np.inf), diff)
+    return np.asarray(diff < tolerance)
+
+
+def _photometric_difference(
+    cur: ImageU8, prev: ImageU8, cur_to_prev: npt.NDArray[np.float64], window_px: int
+) -> FloatArray:
+    """Return the box mean of |cur - prev warped onto it|, over 1e5 where from outside."""
     h, w = cur.shape
     warped = cv2.warpPerspective(
         prev.astype(np.float32),
@@ -129,9 +149,8 @@ def photometric_error(
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=-1e6,
     )
-    diff = np.abs(cur.astype(np.float32) - warped)
-    diff = cv2.boxFilter(diff, -1, (window_px, window_px))
-    return np.asarray(np.where(diff > 1e5, np.inf, diff), np.float32)
+    diff = cv2.absdiff(cur.astype(np.float32), warped)
+    return np.asarray(cv2.boxFilter(diff, -1, (window_px, window_px)), np.float32)
 
 
 @dataclass(frozen=True)
@@ -154,23 +173,27 @@ class FlowCheck:
     texture_min: float
 
     def everywhere(self) -> BoolArray:
-        """Return where the flow is trusted, per pixel of a."""
+        """Return where the flow is trusted, per pixel of a (worked out once, read-only)."""
+        return self._everywhere
+
+    @functools.cached_property
+    def _everywhere(self) -> BoolArray:
+        """The answer of :meth:`everywhere`, worked out when first asked for."""
         fb = (
             forward_backward_error(self.flow, self.reverse)
             if self.reverse is not None
             else np.zeros(self.flow.shape[:2], np.float32)
         )
-        return self._trusted(fb, self.flow, self.texture)
+        trusted = self._trusted(fb, self.flow, self.texture)
+        trusted.flags.writeable = False
+        return trusted
 
     def at(self, ix: npt.NDArray[np.intp], iy: npt.NDArray[np.intp]) -> BoolArray:
-        """Return whether the flow is trusted at the pixels (ix, iy) of a."""
-        fb = (
-            forward_backward_error_at(self.flow, self.reverse, ix, iy)
-            if self.reverse is not None
-            else np.zeros(len(ix), np.float32)
-        )
-        texture = None if self.texture is None else self.texture[iy, ix]
-        return self._trusted(fb, self.flow[iy, ix], texture)
+        """Return whether the flow is trusted at the pixels (ix, iy) of a.
+
+        Read from :meth:`everywhere`, which the plane test needs after the choice anyway.
+        """
+        return np.asarray(self._everywhere[iy, ix])
 
     def _trusted(self, fb: FloatArray, flow: FloatArray, texture: FloatArray | None) -> BoolArray:
         """Return :func:`trusted_flow` with this check's tolerances."""

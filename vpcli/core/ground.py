@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -79,6 +79,25 @@ class Samples:
     """(N,) the flow there is trusted (consistent and textured)."""
     region: BoolArray
     """(N,) inside the ground region."""
+    _residuals: dict[bytes, tuple[FloatArray, FloatArray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
+    def residual(self, matrix: F64) -> tuple[FloatArray, FloatArray]:
+        """Return :func:`planar_residual` of a motion at every sample, read-only.
+
+        Kept per motion: the candidates' growth and scoring, the rival and its test ask for
+        the residuals of the same motions again. A subset of the samples gets the same
+        values indexed (the residual of a sample does not depend on the others).
+        """
+        key = np.asarray(matrix, np.float64).tobytes()
+        found = self._residuals.get(key)
+        if found is None:
+            res, mag = planar_residual(matrix, self.src, self.dst)
+            res.flags.writeable = False
+            mag.flags.writeable = False
+            found = self._residuals[key] = (res, mag)
+        return found
 
 
 @dataclass(frozen=True)
@@ -141,7 +160,7 @@ def inliers_of(
     matrix: F64, samples: Samples, *, tolerance_px: float, tolerance_rel: float
 ) -> BoolArray:
     """Return which samples agree with a planar motion within the plane test's tolerance."""
-    res, mag = planar_residual(matrix, samples.src, samples.dst)
+    res, mag = samples.residual(matrix)
     return np.asarray(res < tolerance_px + tolerance_rel * mag)
 
 
@@ -259,7 +278,7 @@ def _support(
 ) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, float, float]:
     """Return a motion's residuals, planar flows, trusted inliers, the region's trusted
     samples, the share of those it explains and the share of all trusted samples."""
-    res, mag = planar_residual(matrix, samples.src, samples.dst)
+    res, mag = samples.residual(matrix)
     good = (res < tolerance_px + plane.tolerance_rel * mag) & samples.trusted
     region = samples.region & samples.trusted
     n_region = int(region.sum())
@@ -536,9 +555,7 @@ def candidates(
         nearest = fit_alone(samples, near, plane, threshold_px=threshold_px)
         if nearest is not None:
             matrix, own = nearest
-            compromise = median(
-                planar_residual(region_fit, samples.src[near], samples.dst[near])[0]
-            )
+            compromise = median(samples.residual(region_fit)[0][near])
             if compromise >= NEAREST_FACTOR * own:
                 found = evaluate(matrix, "nearest")
                 out.append(needs_parallax(found, plane, ground, tolerance_px))

@@ -17,7 +17,7 @@ from vpcli.core.camera import CameraIntrinsics, plane_normal
 from vpcli.core.confidence import (
     FlowCheck,
     label_enclosed,
-    photometric_error,
+    photometric_agrees,
     texture_strength,
 )
 from vpcli.core.control import STOP, motion_command
@@ -34,6 +34,7 @@ from vpcli.core.ground import (
 from vpcli.core.ground import choose as choose_ground
 from vpcli.core.numeric import median
 from vpcli.core.plane import (
+    PLANE,
     clean_mask,
     dominant_plane,
     fit_planar_motion,
@@ -81,6 +82,23 @@ PlaneHook = Callable[[ImageU8], ImageU8]
 
 
 @dataclass(frozen=True)
+class MeasuredFlows:
+    """The flows of one frame pair: all that the thread reading the frames computes of it.
+
+    The rest of the measurement (the flow check, the samples, the fits' threshold) is left to
+    ``choose`` (:meth:`Pipeline._sampled`), so that the frames' thread, whose flows set the
+    pace, runs little besides them.
+    """
+
+    seen_b: ImageU8
+    """b as the flow saw it: prewarped by the prediction, when there is one."""
+    flow: FloatArray
+    """The flow from a to ``seen_b``."""
+    reverse: FloatArray | None
+    """The flow from ``seen_b`` to a (None: no forward-backward check)."""
+
+
+@dataclass(frozen=True)
 class MeasuredPair:
     """A frame pair whose flow is measured (``Pipeline.measure``): what ``choose`` needs."""
 
@@ -97,14 +115,7 @@ class MeasuredPair:
     """The frame the flow goes to (``prev`` for the backward flow), not prewarped."""
     predicted: GroundPrediction | None
     """The ground's motion b was prewarped by (``flow.prewarp_lag_pairs`` before), or None."""
-    flow: FloatArray
-    check: FlowCheck | None
-    src: FloatArray
-    """(N, 2) the sampling grid's pixels of a."""
-    dst: FloatArray
-    """(N, 2) where they are in b (not prewarped)."""
-    threshold_px: float
-    """The robust fits' threshold."""
+    flows: MeasuredFlows
 
 
 @dataclass(frozen=True)
@@ -401,8 +412,6 @@ class Pipeline:
             if ground is not None:
                 start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
                 predicted = GroundPrediction(ground, start, full)
-        tol_px = p.plane.tolerance_px * scale
-        flow, check, src, dst, threshold = self._measure(a, b, predicted, tol_px, self._flow)
         return MeasuredPair(
             sequence=sequence,
             first=first,
@@ -412,11 +421,7 @@ class Pipeline:
             a=a,
             b=b,
             predicted=predicted,
-            flow=flow,
-            check=check,
-            src=src,
-            dst=dst,
-            threshold_px=threshold,
+            flows=self._flows(a, b, predicted, self._flow),
         )
 
     def choose(self, measured: MeasuredPair) -> PairStart:
@@ -430,10 +435,11 @@ class Pipeline:
         if m.first:
             self._prior, self._misses, self._horizons, self._lines = None, 0, [], []
         a, b, predicted = m.a, m.b, m.predicted
-        flow, check, src, dst, threshold = m.flow, m.check, m.src, m.dst, m.threshold_px
         h, w = m.cur.shape
         scale = self.tolerance_scale(w)
         tol_px = p.plane.tolerance_px * scale
+        flow = m.flows.flow
+        check, src, dst, threshold = self._sampled(a, m.flows, predicted, tol_px)
         start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
         chosen: Candidate | None = None
         rival_from = None
@@ -455,9 +461,9 @@ class Pipeline:
                 predicted = GroundPrediction(guess.fit.matrix, start, full)
                 if self._flow_again is None:
                     self._flow_again = make_flow(p.flow)
-                flow, check, src, dst, threshold = self._measure(
-                    a, b, predicted, tol_px, self._flow_again
-                )
+                again = self._flows(a, b, predicted, self._flow_again)
+                flow = again.flow
+                check, src, dst, threshold = self._sampled(a, again, predicted, tol_px)
                 # a flow warped by a guess is drawn to it: a ground needs parallax here too
                 chosen, rivals, _ = self._choose_ground(
                     src, dst, check, (h, w), tol_px, threshold, parallax_needed=True
@@ -489,24 +495,30 @@ class Pipeline:
             rival_from=rival_from,
         )
 
-    def _measure(
-        self,
-        a: ImageU8,
-        b: ImageU8,
-        predicted: GroundPrediction | None,
-        tol_px: float,
-        estimator: FlowEstimator,
-    ) -> tuple[FloatArray, FlowCheck | None, FloatArray, FloatArray, float]:
-        """Return the flow from a to b (prewarped by ``predicted``), its check, the grid's
-        correspondences (the whole motion) and the robust fits' threshold."""
-        p = self.params
-        h, w = a.shape
+    def _flows(
+        self, a: ImageU8, b: ImageU8, predicted: GroundPrediction | None, estimator: FlowEstimator
+    ) -> MeasuredFlows:
+        """Return the flows from a to b (prewarped by ``predicted``) and back (for the check)."""
         seen_b = b if predicted is None else predicted.warp(b)
         flow = estimator(a, seen_b)
-        check = self._flow_check(a, seen_b, flow, estimator)
+        reverse = estimator(seen_b, a) if self.params.confidence.fb_check else None
+        return MeasuredFlows(seen_b=seen_b, flow=flow, reverse=reverse)
+
+    def _sampled(
+        self,
+        a: ImageU8,
+        flows: MeasuredFlows,
+        predicted: GroundPrediction | None,
+        tol_px: float,
+    ) -> tuple[FlowCheck | None, FloatArray, FloatArray, float]:
+        """Return the flows' check, the grid's correspondences (the whole motion) and the
+        robust fits' threshold."""
+        p = self.params
+        h, w = a.shape
+        check = self._flow_check(a, flows)
         step = p.plane.fit_step_px
         xs, ys = grid_points((h, w), step_px=step)
-        sub = grid_flow(flow, step_px=step)
+        sub = grid_flow(flows.flow, step_px=step)
         if predicted is not None:  # on the grid only: finish composes the whole flow
             sub = predicted.compose(sub, xs, ys)
         src, dst = grid_correspondences(sub, xs, ys)
@@ -514,7 +526,7 @@ class Pipeline:
         threshold = p.plane.ransac_threshold_ratio * (
             tol_px + p.plane.tolerance_rel * (median(moved) if len(moved) else 0.0)
         )
-        return flow, check, src, dst, threshold
+        return check, src, dst, threshold
 
     def finish(self, start: PairStart, plane_hook: PlaneHook | None = None) -> FrameResult:
         """Run the rest of the method on a begun pair: dominant plane, potential, command.
@@ -674,16 +686,14 @@ class Pipeline:
         ref = self.params.plane.tolerance_ref_width_px
         return width_px / ref if ref > 0 else 1.0
 
-    def _flow_check(
-        self, a: ImageU8, b: ImageU8, flow: FloatArray, estimator: FlowEstimator
-    ) -> FlowCheck | None:
-        """Return the confidence test of the flow from a to b, or None when it is off."""
+    def _flow_check(self, a: ImageU8, flows: MeasuredFlows) -> FlowCheck | None:
+        """Return the confidence test of the flow from a, or None when it is off."""
         c = self.params.confidence
         if not c.fb_check and c.texture_min <= 0.0:
             return None
         return FlowCheck(
-            flow=flow,
-            reverse=estimator(b, a) if c.fb_check else None,
+            flow=flows.flow,
+            reverse=flows.reverse,
             texture=texture_strength(a) if c.texture_min > 0.0 else None,
             fb_tolerance_px=c.fb_tolerance_px * self.tolerance_scale(a.shape[1]),
             fb_tolerance_rel=c.fb_tolerance_rel,
@@ -780,14 +790,10 @@ class Pipeline:
         (``confidence.enclosed_share``).
         """
         c = self.params.confidence
-        out: ImageU8 = plane.copy()
         untrusted = ~trusted
-        if c.photometric:
-            photo_ok = photometric_error(a, b, matrix) < c.photometric_tolerance
-            out[untrusted] = 0
-            out[photo_ok] = 255
-        else:
-            out[untrusted] = 0
+        out: ImageU8 = plane * trusted  # untrusted pixels are obstacle...
+        if c.photometric:  # ...unless the two images agree under the ground's motion
+            out |= photometric_agrees(a, b, matrix, c.photometric_tolerance).view(np.uint8) * PLANE
         if 0.0 < c.enclosed_share <= 1.0:
             out = label_enclosed(out, untrusted, c.enclosed_share)
         return out

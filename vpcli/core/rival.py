@@ -26,7 +26,6 @@ from vpcli.core.ground import (
     fit_alone,
     horizon_row,
     nearest_floor,
-    planar_residual,
 )
 from vpcli.core.numeric import length, median
 from vpcli.core.plane import fit_planar_motion, planar_flow_at
@@ -125,7 +124,7 @@ class RivalFits:
                 self._done = True
                 break
             self._fits.append(fit.matrix)
-            res, _ = planar_residual(fit.matrix, src, dst)
+            res, _ = self.samples.residual(fit.matrix)
             self._left = left & ~(res < self.threshold_px)
         return self._fits[k] if k < len(self._fits) else None
 
@@ -157,8 +156,7 @@ class RivalFits:
         if int((samples.trusted & samples.region).sum()) < 8:
             return None
         region = self._nearest_floor()
-        res, _ = planar_residual(ground_fit.fit.matrix, samples.src[region], samples.dst[region])
-        own = median(res)
+        own = median(samples.residual(ground_fit.fit.matrix)[0][region])
         margin = self.margin_px * self.tolerance_scale
         h, w = self.shape
         centre = ((w - 1) / 2.0, (h - 1) / 2.0)
@@ -166,8 +164,7 @@ class RivalFits:
             fit = self._fit(k)
             if fit is None:
                 return None
-            rival_res, _ = planar_residual(fit, samples.src[region], samples.dst[region])
-            rival = median(rival_res)
+            rival = median(samples.residual(fit)[0][region])
             if _same_horizon(fit, ground_fit.horizon_row_px, centre, h):
                 continue
             if rival >= DISTINCT_FACTOR * own + margin:
@@ -185,9 +182,8 @@ class RivalFits:
         rival = self.against(ground_fit)
         if rival is None:
             return None
-        src, dst = self.samples.src, self.samples.dst
-        own, _ = planar_residual(ground_fit.fit.matrix, src, dst)
-        other, _ = planar_residual(rival, src, dst)
+        own, _ = self.samples.residual(ground_fit.fit.matrix)
+        other, _ = self.samples.residual(rival)
         better = (other < ground.rival_ratio * own) & (
             own - other > ground.rival_margin_px * self.tolerance_scale
         )
