@@ -231,3 +231,48 @@ def test_measuring_a_pair_computes_its_flows_only(monkeypatch: pytest.MonkeyPatc
     worker.start()
     worker.join()
     assert calls == ["c"] and done[0].check is not None
+
+
+def test_the_prewarp_maps_are_made_where_the_ground_is_chosen(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Measuring a prewarped pair samples the frame at maps the choice made: no mapping."""
+    from vpcli.core.flow import GroundPrediction
+
+    mapped: list[str] = []
+    mapping = GroundPrediction.__call__
+
+    def counted(self: GroundPrediction, x: np.ndarray, y: np.ndarray) -> Any:
+        mapped.append("measure" if measuring else "choose")
+        return mapping(self, x, y)
+
+    monkeypatch.setattr(GroundPrediction, "__call__", counted)
+    pipeline = Pipeline(lagged(2))
+    prewarped = 0
+    for k, image in enumerate(perspective_floor_frames(6, 10.0)):
+        measuring = True
+        m = pipeline.measure(image, frame_index=k, timestamp_ns=k)
+        measuring = False
+        if m is not None:
+            prewarped += m.predicted is not None
+            pipeline.choose(m)
+    assert prewarped >= 3 and "choose" in mapped and "measure" not in mapped
+
+
+def test_a_predictions_maps_are_worked_out_once_and_warp_by_them() -> None:
+    from vpcli.core.flow import GroundPrediction
+
+    image = perspective_floor_frames(1, 10.0)[0]
+    matrix = np.array([[1.01, 0.002, -1.5], [0.001, 1.03, -2.0], [1e-5, 1e-4, 1.0]])
+    predicted = GroundPrediction(matrix, 0.5, 2.0)
+    maps = predicted.warp_maps(image.shape)
+    assert predicted.warp_maps(image.shape) is maps and not maps[0].flags.writeable
+    xs = np.arange(image.shape[1], dtype=np.float32)[None, :]
+    ys = np.arange(image.shape[0], dtype=np.float32)[:, None]
+    mx, my = GroundPrediction(matrix, 0.5, 2.0)(xs, ys)
+    assert mx.tobytes() == maps[0].tobytes() and my.tobytes() == maps[1].tobytes()
+    import cv2
+
+    expected = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    assert np.array_equal(predicted.warp(image), expected)
+    assert not np.array_equal(expected, image)

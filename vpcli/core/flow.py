@@ -148,6 +148,7 @@ class GroundPrediction:
         self.matrix = matrix.astype(np.float64)
         self.start_px = start_px
         self.full_px = full_px
+        self._maps: dict[tuple[int, int], tuple[FloatArray, FloatArray]] = {}
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return the mapped coordinates of points (float32 arrays that broadcast together).
@@ -187,12 +188,26 @@ class GroundPrediction:
         np.clip(share, 0.0, 1.0, out=share)
         return share
 
+    def warp_maps(self, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
+        """Return the mapped point (x, y) of every pixel of an image of this shape, read-only.
+
+        Worked out once per shape: the pipeline makes them where the ground is chosen, so
+        the thread that computes the flows only samples the image (:meth:`warp`).
+        """
+        maps = self._maps.get(shape)
+        if maps is None:
+            h, w = shape
+            xs = np.arange(w, dtype=np.float32)[None, :]
+            ys = np.arange(h, dtype=np.float32)[:, None]
+            maps = self(xs, ys)
+            for m in maps:
+                m.flags.writeable = False
+            self._maps[shape] = maps
+        return maps
+
     def warp(self, image: ImageU8) -> ImageU8:
         """Return ``image`` sampled at the mapped point of every pixel (edges replicated)."""
-        h, w = image.shape[:2]
-        xs = np.arange(w, dtype=np.float32)[None, :]
-        ys = np.arange(h, dtype=np.float32)[:, None]
-        mx, my = self(xs, ys)
+        mx, my = self.warp_maps((image.shape[0], image.shape[1]))
         out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return np.asarray(out, np.uint8)
 

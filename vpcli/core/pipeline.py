@@ -244,8 +244,9 @@ class Pipeline:
         """The next pair measured is the first since a (re)start."""
         self._first_sequence = 0
         """The sequence number of the first pair since the last (re)start."""
-        self._grounds: dict[int, np.ndarray | None] = {}
-        """The ground chosen per pair sequence number (None: none), the last few pairs."""
+        self._grounds: dict[int, GroundPrediction | None] = {}
+        """The ground chosen per pair sequence number (None: none), the last few pairs, as
+        the prediction a later pair is prewarped by."""
 
     def reset(self) -> None:
         """Forget the previous frame: the next frame starts a new pair, the ground afresh."""
@@ -282,7 +283,7 @@ class Pipeline:
         tried = [sequence - lag] if lag > 1 else []
         return [k for k in [*tried, sequence - 1] if k >= self._first_sequence]
 
-    def _prewarp_by(self, sequence: int) -> np.ndarray | None:
+    def _prewarp_by(self, sequence: int) -> GroundPrediction | None:
         """Return the ground a pair is prewarped by: that of the pair ``flow.prewarp_lag_pairs``
         before it, else the last pair's; None when neither has one."""
         for k in self._prewarp_pairs(sequence):
@@ -293,7 +294,7 @@ class Pipeline:
                     "(Pipeline.chosen_needed)"
                 )
             if ground is not None:
-                assert isinstance(ground, np.ndarray)
+                assert isinstance(ground, GroundPrediction)
                 return ground
         return None
 
@@ -405,13 +406,9 @@ class Pipeline:
         # (every pixel of t has a source in t-1 under forward motion); see refine.py
         backward = p.flow.direction == "backward"
         a, b = (cur, prev) if backward else (prev, cur)
-        scale = self.tolerance_scale(cur.shape[1])
         predicted = None
         if p.flow.prewarp and p.ground.select != "largest":
-            ground = self._prewarp_by(sequence)
-            if ground is not None:
-                start, full = p.flow.prewarp_start_px * scale, p.flow.prewarp_full_px * scale
-                predicted = GroundPrediction(ground, start, full)
+            predicted = self._prewarp_by(sequence)
         return MeasuredPair(
             sequence=sequence,
             first=first,
@@ -471,7 +468,12 @@ class Pipeline:
             fit = chosen.fit if chosen is not None else None
             if chosen is not None and rivals is not None:
                 rival_from = (rivals, chosen)
-        self._grounds[m.sequence] = None if chosen is None else chosen.fit.matrix
+        ground = None
+        if chosen is not None:
+            ground = GroundPrediction(chosen.fit.matrix, start, full)
+            if p.flow.prewarp:  # made here, so that the frames' thread only samples the frame
+                ground.warp_maps((h, w))
+        self._grounds[m.sequence] = ground
         # the pair measured beside this one reads the ground lag pairs before it, not older
         self._grounds.pop(m.sequence - p.flow.prewarp_lag_pairs - 1, None)
         cut = 0
