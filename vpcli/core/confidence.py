@@ -29,7 +29,23 @@ def forward_backward_error(flow: FloatArray, reverse: FloatArray) -> FloatArray:
     pixels of b. For a consistent pair the round trip returns to the start.
     """
     h, w = flow.shape[:2]
-    return _round_trip(flow, np.add(flow, _pixel_grid(h, w)), reverse)
+    back: FloatArray = np.asarray(
+        cv2.remap(
+            reverse,
+            np.add(flow, _pixel_grid(h, w)),
+            None,
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(np.nan, np.nan),
+        ),
+        np.float32,
+    )
+    back += flow
+    # numpy's rounding, not cv2.magnitude's: OpenCV's fused path depends on where the arrays
+    # lie in memory, so the same pixel could differ by an ulp from one frame to the next
+    err = length(back[..., 0], back[..., 1])
+    err[np.isnan(err)] = np.inf
+    return err
 
 
 @functools.lru_cache(maxsize=4)
@@ -40,30 +56,6 @@ def _pixel_grid(h: int, w: int) -> FloatArray:
     grid[..., 1] = np.arange(h, dtype=np.float32)[:, None]
     grid.flags.writeable = False
     return grid
-
-
-def _round_trip(flow: FloatArray, maps: FloatArray, reverse: FloatArray) -> FloatArray:
-    """Return |flow + reverse(maps)| for flows (..., 2) whose ends are ``maps`` (x + flow)."""
-    shape = flow.shape[:-1]
-    if maps.ndim == 2:  # remap takes 2-D maps; it samples each point alike
-        maps = maps[:, None]
-    back: FloatArray = np.asarray(
-        cv2.remap(
-            reverse,
-            maps,
-            None,
-            interpolation=cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=(np.nan, np.nan),
-        ),
-        np.float32,
-    ).reshape(*shape, 2)
-    back += flow
-    # numpy's rounding, not cv2.magnitude's: OpenCV's fused path depends on where the arrays
-    # lie in memory, so the same pixel could differ by an ulp between the two callers
-    err = length(back[..., 0], back[..., 1]).reshape(shape)
-    err[np.isnan(err)] = np.inf
-    return err
 
 
 def texture_strength(gray: ImageU8, *, window_px: int = 7) -> FloatArray:
