@@ -6,6 +6,9 @@ Measures, per setting (the defaults and the paper's method, docs/paper.toml):
 - the highway dashcam: the share of plane in the lane polygon ahead and in the sky box;
 - the OpenBot indoor log: the share of plane in the lower half of each frame (all floor) and
   in the top eight rows (wall);
+- on CamVid and the dashcam, whether the chosen motion is the ground's: the share of corners
+  tracked (Lucas-Kanade, forward-backward checked) from known ground that the ground's
+  homography takes where they went, within the plane test's tolerance (``corners_fit``);
 - the status counts of every clip;
 - with ``--strides``, the same measures at the defaults with only every k-th frame of each
   clip: the clip at 1/k of its frame rate, k times the motion per frame;
@@ -56,6 +59,19 @@ OVERLAY_FRAME = 24
 """The frame of each clip shown in the overlay pictures (with a stride: the next one kept)."""
 OPENBOT_TOP_ROWS = 8
 """The top rows of the OpenBot frames that are wall (of 96)."""
+DASHCAM_ROAD_PX = (192, 378, 576, 162)
+"""x, y, width, height of the road below the traffic in the dashcam frames (always road)."""
+CAMVID_GROUND_ERODE_PX = 7
+"""Corners start this far inside CamVid's ground mask (not on the cars and kerbs at its edge)."""
+CORNERS_MAX = 100
+"""Corners tracked per frame pair at most."""
+CORNERS_FB_PX = 0.5
+"""A corner tracked there and back must return within this (full-resolution pixels)."""
+CORNERS_MIN = 3
+"""Pairs with fewer tracked corners get no value."""
+CORNER_CLIPS = ("camvid", "dashcam")
+"""The clips whose ground corners are tracked. Not OpenBot: on its glossy floor most corners
+are reflections, which move as the mirrored room does, not as the floor."""
 
 MARK_START = "<!-- realdata:start (written by benchmarks/realdata.py) -->"
 MARK_END = "<!-- realdata:end -->"
@@ -164,6 +180,108 @@ def openbot_regions(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return lower, top
 
 
+def track_corners(
+    prev: np.ndarray, cur: np.ndarray, area: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return corners of ``prev`` inside ``area`` and where they are in ``cur``, (N, 2) each.
+
+    Shi-Tomasi corners tracked by pyramidal Lucas-Kanade, kept when the track back from
+    ``cur`` returns within CORNERS_FB_PX: a reference for the motion that owes nothing to
+    the pipeline's dense flow.
+    """
+    w = prev.shape[1]
+    found = cv2.goodFeaturesToTrack(
+        prev, CORNERS_MAX, 0.02, max(3, round(w / 96)), mask=area, blockSize=7
+    )
+    if found is None:
+        return np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32)
+    win = (2 * max(3, round(w / 90)) + 1,) * 2
+    ahead, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, found, None, winSize=win, maxLevel=4)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, ahead, None, winSize=win, maxLevel=4)
+    ok = (st.ravel() == 1) & (st2.ravel() == 1)
+    ok &= np.linalg.norm((back - found)[:, 0], axis=1) < CORNERS_FB_PX
+    return found[ok, 0], ahead[ok, 0]
+
+
+def corners_fit(
+    start: np.ndarray,
+    end: np.ndarray,
+    matrix: np.ndarray,
+    *,
+    full_shape: tuple[int, int],
+    shape: tuple[int, int],
+    tolerance_px: float,
+    tolerance_rel: float,
+) -> np.ndarray:
+    """Return, per tracked corner, whether a motion of the processed frames explains its track.
+
+    ``start``, ``end``: full-resolution points; ``matrix``: the motion at the processed size
+    ``shape``; the test is the plane test's, |track - planar flow| < tolerance_px +
+    tolerance_rel * |planar flow|, in processed pixels.
+    """
+    sy, sx = full_shape[0] / shape[0], full_shape[1] / shape[1]
+    scale = np.array([sx, sy])
+
+    def processed(points: np.ndarray) -> np.ndarray:  # pixel centres, as cv2.resize maps them
+        return (points.astype(np.float64) + 0.5) / scale - 0.5
+
+    a, b = processed(start), processed(end)
+    if len(a) == 0:
+        return np.zeros(0, bool)
+    mapped = cv2.perspectiveTransform(a[None], np.asarray(matrix, np.float64))[0]
+    planar = np.linalg.norm(mapped - a, axis=1)
+    return np.asarray(np.linalg.norm(b - mapped, axis=1) < tolerance_px + tolerance_rel * planar)
+
+
+def ground_area(clip: Clip, index: int, full_shape: tuple[int, int]) -> np.ndarray:
+    """Return where the corners of a clip's frame start: ground in every frame (0/255 mask)."""
+    h, w = full_shape
+    area = np.zeros((h, w), np.uint8)
+    if clip.name == "camvid":
+        truth = read_mask(clip.path.parent / "masks_ground" / f"{index:06d}.png")
+        size = 2 * CAMVID_GROUND_ERODE_PX + 1
+        area = cv2.erode(resize_nearest(truth, (h, w)), np.ones((size, size), np.uint8))
+    elif clip.name == "dashcam":
+        sx, sy = w / 960.0, h / 540.0
+        x, y, bw, bh = DASHCAM_ROAD_PX
+        area[round(y * sy) : round((y + bh) * sy), round(x * sx) : round((x + bw) * sx)] = 255
+    else:
+        raise ValueError(f"no known ground for clip {clip.name!r}")
+    return area
+
+
+def score_corners(
+    acc: ClipResult,
+    result: FrameResult,
+    pair: tuple[np.ndarray, np.ndarray],
+    area: np.ndarray,
+    pipeline: Pipeline,
+    shape: tuple[int, int],
+) -> None:
+    """Record the share of the pair's tracked ground corners the chosen motion explains.
+
+    A pair without a motion explains none; one with fewer than CORNERS_MIN tracked corners
+    gets no value.
+    """
+    start, end = track_corners(pair[0], pair[1], area)
+    if len(start) < CORNERS_MIN:
+        return
+    if result.fit is None:
+        acc.add("corners_fit", 0.0)
+        return
+    plane = pipeline.params.plane
+    fits = corners_fit(
+        start,
+        end,
+        result.fit.matrix,
+        full_shape=(pair[0].shape[0], pair[0].shape[1]),
+        shape=shape,
+        tolerance_px=plane.tolerance_px * pipeline.tolerance_scale(shape[1]),
+        tolerance_rel=plane.tolerance_rel,
+    )
+    acc.add("corners_fit", float(fits.mean()))
+
+
 def read_mask(path: Path) -> np.ndarray:
     """Read a 0/255 truth mask."""
     mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -238,20 +356,29 @@ def run_clip(
     scorer = SCORERS[clip.name](clip)
     pipeline = Pipeline(params, layers=True)
     overlay: Overlay | None = None
+    previous: tuple[int, np.ndarray] | None = None
+    tracking = 0.0  # the corners' time, not counted in the frames/s
     t0 = time.perf_counter()
     for index, stamp, image in frames_of(clip, limit, stride=stride):
-        _full_shape[clip.name] = (image.shape[0], image.shape[1])
+        full = (image.shape[0], image.shape[1])
+        _full_shape[clip.name] = full
         result = pipeline.step(image, frame_index=index, timestamp_ns=stamp)
-        if result is None:
-            continue
-        assert result.layers is not None
-        acc.frames += 1
-        acc.statuses[result.status.value] += 1
-        plane = result.layers.dominant_plane
-        scorer(acc, result, plane)
-        if index == overlay_at or (overlay is None and limit is not None):
-            overlay = Overlay(to_gray(image), plane, index, result.status.value)
-    acc.seconds = time.perf_counter() - t0
+        gray = to_gray(image)
+        if result is not None:
+            assert result.layers is not None
+            acc.frames += 1
+            acc.statuses[result.status.value] += 1
+            plane = result.layers.dominant_plane
+            scorer(acc, result, plane)
+            if previous is not None and clip.name in CORNER_CLIPS:
+                t1 = time.perf_counter()
+                area = ground_area(clip, previous[0], full)
+                score_corners(acc, result, (previous[1], gray), area, pipeline, plane.shape[:2])
+                tracking += time.perf_counter() - t1
+            if index == overlay_at or (overlay is None and limit is not None):
+                overlay = Overlay(gray, plane, index, result.status.value)
+        previous = (index, gray)
+    acc.seconds = time.perf_counter() - t0 - tracking
     return acc, overlay
 
 
@@ -319,9 +446,11 @@ def pct(v: float) -> str:
 MEASURES = (
     ("camvid", "iou_ground"),
     ("camvid", "iou_road"),
+    ("camvid", "corners_fit"),
     ("camvid", "ok"),
     ("dashcam", "lane_plane"),
     ("dashcam", "sky_plane"),
+    ("dashcam", "corners_fit"),
     ("dashcam", "ok"),
     ("openbot", "lower_plane"),
     ("openbot", "top_plane"),
@@ -335,7 +464,10 @@ def measure_values(per: dict[str, ClipResult]) -> list[float | None]:
     out: list[float | None] = []
     for clip, name in MEASURES:
         r = per.get(clip)
-        out.append(None if r is None else r.share_ok() if name == "ok" else r.mean(name))
+        if r is None or (name != "ok" and name not in r.measures):
+            out.append(None)  # not run, or no frame had a value (corners: too few tracked)
+        else:
+            out.append(r.share_ok() if name == "ok" else r.mean(name))
     return out
 
 
@@ -364,10 +496,12 @@ def range_cells(runs: Sequence[dict[str, ClipResult]]) -> list[str]:
 
 
 MEASURE_HEADER = (
-    "| CamVid IoU ground | CamVid IoU road | CamVid ok | dashcam lane plane "
-    "| dashcam sky plane | dashcam ok | OpenBot lower half plane | OpenBot top rows plane "
-    "| OpenBot ok |"
+    "| CamVid IoU ground | CamVid IoU road | CamVid ground corners fit | CamVid ok "
+    "| dashcam lane plane | dashcam sky plane | dashcam road corners fit | dashcam ok "
+    "| OpenBot lower half plane | OpenBot top rows plane | OpenBot ok |"
 )
+MEASURE_RULE = "|---" * (len(MEASURES) + 1) + "|"
+"""The rule under a table of a label column and the MEASURES columns."""
 
 
 def kept(k: int) -> str:
@@ -397,7 +531,7 @@ def stride_lines(strided: dict[int, dict[str, ClipResult]]) -> list[str]:
         + ".",
         "",
         "| frames kept " + MEASURE_HEADER,
-        "|---|---|---|---|---|---|---|---|---|---|",
+        MEASURE_RULE,
     ]
     for k in sorted(strided):
         lines.append("| " + " | ".join([kept(k), *measure_cells(strided[k])]) + " |")
@@ -418,7 +552,7 @@ def seed_lines(seeded: dict[int, dict[int, dict[str, ClipResult]]]) -> list[str]
         "effect on one seed is within this range may be that of a draw.",
         "",
         "| frames kept " + MEASURE_HEADER,
-        "|---|---|---|---|---|---|---|---|---|---|",
+        MEASURE_RULE,
     ]
     for k in sorted(seeded):
         runs = [seeded[k][s] for s in sorted(seeded[k])]
@@ -434,6 +568,7 @@ def markdown(
     seeded: dict[int, dict[int, dict[str, ClipResult]]] | None = None,
 ) -> str:
     """Return the Markdown section of the results (and of the lower frame rates, if measured)."""
+    x0, y0, bw, bh = DASHCAM_ROAD_PX
     lines = [
         MARK_START,
         "## Real footage (`benchmarks/realdata.py`)",
@@ -449,8 +584,23 @@ def markdown(
         "clips, so these figures are optimistic; held-out sequences are measured outside the",
         "repository.",
         "",
+        "The corners columns check the chosen motion itself, where the shares of plane cannot:",
+        "a textureless road passes the photometric test under almost any motion. Up to",
+        f"{CORNERS_MAX} Shi-Tomasi corners of each pair's first frame, in ground known from the",
+        f"clip (CamVid: its ground mask, {CAMVID_GROUND_ERODE_PX} px inside; dashcam: the road",
+        f"box x {x0}-{x0 + bw}, y {y0}-{y0 + bh} below the traffic; OpenBot: the lower half),",
+        "are tracked into the second by pyramidal Lucas-Kanade and kept when the track back",
+        f"returns within {CORNERS_FB_PX} px; a pair's value is the share of them whose track",
+        "the chosen ground's homography explains within the plane test's tolerance (none",
+        "without a ground), and the cell is the mean over the pairs. Lucas-Kanade errs too (a",
+        "corner on a lane mark's edge slides along it), so 100 % is not expected; the paper's",
+        "row shows what a wrong plane scores. OpenBot has no such column: on its glossy floor",
+        "most corners are reflections, which move as the mirrored room does, not as the floor",
+        "(12 to 21 % of them fit the defaults' ground at Lucas-Kanade windows of 31 to 7 px,",
+        "23 % the paper's plane, on 2026-12-25).",
+        "",
         "| setting " + MEASURE_HEADER,
-        "|---|---|---|---|---|---|---|---|---|---|",
+        MEASURE_RULE,
     ]
     for label, per in results.items():
         lines.append("| " + " | ".join([label, *measure_cells(per)]) + " |")

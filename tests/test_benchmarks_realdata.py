@@ -31,8 +31,8 @@ def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(tmp_path: 
     for per_clip in figures.values():
         assert set(per_clip) == {"camvid", "dashcam", "openbot"}
         camvid, dashcam, openbot = per_clip["camvid"], per_clip["dashcam"], per_clip["openbot"]
-        assert set(camvid["means"]) == {"iou_ground", "iou_road"}
-        assert set(dashcam["means"]) == {"lane_plane", "sky_plane"}
+        assert set(camvid["means"]) == {"iou_ground", "iou_road", "corners_fit"}
+        assert set(dashcam["means"]) == {"lane_plane", "sky_plane", "corners_fit"}
         assert set(openbot["means"]) == {"lower_plane", "top_plane"}
         for clip in per_clip.values():
             assert sum(clip["statuses"].values()) == 5  # 6 frames make 5 pairs
@@ -40,6 +40,9 @@ def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(tmp_path: 
     # the ground rule keeps the lane ahead and drops the sky where the paper's rule fails
     d = figures["defaults"]["dashcam"]["means"]
     assert d["lane_plane"] > 0.5 > d["sky_plane"]
+    # the street's ground corners move as the chosen ground does, not as the paper's plane
+    camvid_corners = [figures[s]["camvid"]["means"]["corners_fit"] for s in figures]
+    assert camvid_corners[0] > 0.8 > 0.3 > camvid_corners[1]
 
 
 def test_strides_keep_every_kth_frame_and_are_reported(tmp_path: Path) -> None:
@@ -97,8 +100,11 @@ def test_seeds_run_the_defaults_again_with_each_seed_and_report_the_range(
     low.statuses["ok"] += 1
     high.statuses["ok"] += 1
     cells = realdata.range_cells([{"openbot": low}, {"openbot": high}])
-    assert cells[:3] == ["-", "-", "-"]
-    assert cells[6:] == ["50.0 % to 75.0 %", "10.0 %", "100.0 %"]
+    assert cells[:4] == ["-", "-", "-", "-"]
+    assert cells[8:] == ["50.0 % to 75.0 %", "10.0 %", "100.0 %"]
+    street = realdata.ClipResult("camvid")  # no pair had corners enough: no value, not 0 %
+    street.add("iou_ground", 0.8), street.add("iou_road", 0.6)
+    assert realdata.measure_cells({"camvid": street})[:3] == ["0.800", "0.600", "-"]
     table = "\n".join(realdata.seed_lines({1: {0: {"openbot": low}, 5: {"openbot": high}}}))
     assert "`plane.seed` = 0, 5" in table and "| every frame | - |" in table
     with pytest.raises(SystemExit):
