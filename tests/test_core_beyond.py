@@ -160,13 +160,21 @@ def test_highlights_on_a_glossy_floor_become_ground_and_the_box_stays_obstacle()
     assert box_on < 0.2
 
 
+def random_groups(
+    rng: np.random.Generator, most_labels: int, least: int, most: int
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Return labels, float32 values (a tenth NaN) and the label count of a random grouping."""
+    n = int(rng.integers(1, most_labels))
+    labels = rng.integers(0, n, int(rng.integers(least, most)))
+    values = rng.normal(size=len(labels)).astype(np.float32)
+    values[rng.random(len(values)) < 0.1] = np.nan
+    return labels, values, n
+
+
 def test_group_medians_are_numpys_medians_per_label() -> None:
     rng = np.random.default_rng(0)
     for _ in range(50):
-        n = int(rng.integers(1, 20))
-        labels = rng.integers(0, n, int(rng.integers(0, 300)))
-        values = rng.normal(size=len(labels)).astype(np.float32)
-        values[rng.random(len(values)) < 0.1] = np.nan
+        labels, values, n = random_groups(rng, 20, 0, 300)
         medians, counts = group_medians(labels, values, n)
         for k in range(n):
             mine = values[(labels == k) & np.isfinite(values)]
@@ -184,10 +192,7 @@ def test_group_medians_of_few_labels_are_those_of_the_sorted_path_bit_for_bit(
 
     rng = np.random.default_rng(3)
     for _ in range(40):
-        n = int(rng.integers(1, 6))
-        labels = rng.integers(0, n, int(rng.integers(1, 400)))
-        values = rng.normal(size=len(labels)).astype(np.float32)
-        values[rng.random(len(values)) < 0.1] = np.nan
+        labels, values, n = random_groups(rng, 6, 1, 400)
         few, few_counts = group_medians(labels, values, n)
         monkeypatch.setattr(beyond, "FEW_GROUPS", 0)
         many, many_counts = group_medians(labels, values, n)
