@@ -588,7 +588,7 @@ def markdown(
         "a textureless road passes the photometric test under almost any motion. Up to",
         f"{CORNERS_MAX} Shi-Tomasi corners of each pair's first frame, in ground known from the",
         f"clip (CamVid: its ground mask, {CAMVID_GROUND_ERODE_PX} px inside; dashcam: the road",
-        f"box x {x0}-{x0 + bw}, y {y0}-{y0 + bh} below the traffic; OpenBot: the lower half),",
+        f"box x {x0}-{x0 + bw}, y {y0}-{y0 + bh} below the traffic),",
         "are tracked into the second by pyramidal Lucas-Kanade and kept when the track back",
         f"returns within {CORNERS_FB_PX} px; a pair's value is the share of them whose track",
         "the chosen ground's homography explains within the plane test's tolerance (none",
