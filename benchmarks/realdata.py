@@ -21,7 +21,8 @@ Measures, per setting (the defaults and the paper's method, docs/paper.toml):
     python benchmarks/realdata.py --out docs --strides 1,2,3 --seeds 0,1,2,3   # and over seeds
 
 The section between the realdata markers of docs/benchmarks.md is replaced; the overlay
-pictures go to docs/realdata-<clip>.png.
+pictures go to docs/realdata-<clip>.png. A ``--config`` that sets ``frames.roi_px`` is refused:
+every measure scores whole frames.
 """
 
 from __future__ import annotations
@@ -160,14 +161,20 @@ def share(plane: np.ndarray, region: np.ndarray) -> float:
 def dashcam_regions(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Return the lane polygon and the sky box as masks of a frame's shape."""
     h, w = shape
-    sx, sy = w / 960.0, h / 540.0
     lane = np.zeros((h, w), np.uint8)
-    poly = np.round(DASHCAM_LANE_PX * np.array([sx, sy])).astype(np.int32)
+    poly = np.round(DASHCAM_LANE_PX * np.array([w / 960.0, h / 540.0])).astype(np.int32)
     cv2.fillPoly(lane, [poly], 255)
-    sky = np.zeros((h, w), np.uint8)
-    x, y, bw, bh = DASHCAM_SKY_PX
-    sky[round(y * sy) : round((y + bh) * sy), round(x * sx) : round((x + bw) * sx)] = 255
-    return lane, sky
+    return lane, dashcam_box(DASHCAM_SKY_PX, shape)
+
+
+def dashcam_box(box: tuple[int, int, int, int], shape: tuple[int, int]) -> np.ndarray:
+    """Return a box (x, y, width, height in 960x540 pixels) as a mask of a frame's shape."""
+    h, w = shape
+    sx, sy = w / 960.0, h / 540.0
+    x, y, bw, bh = box
+    mask = np.zeros((h, w), np.uint8)
+    mask[round(y * sy) : round((y + bh) * sy), round(x * sx) : round((x + bw) * sx)] = 255
+    return mask
 
 
 def openbot_regions(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -235,19 +242,13 @@ def corners_fit(
 
 def ground_area(clip: Clip, index: int, full_shape: tuple[int, int]) -> np.ndarray:
     """Return where the corners of a clip's frame start: ground in every frame (0/255 mask)."""
-    h, w = full_shape
-    area = np.zeros((h, w), np.uint8)
     if clip.name == "camvid":
         truth = read_mask(clip.path.parent / "masks_ground" / f"{index:06d}.png")
         size = 2 * CAMVID_GROUND_ERODE_PX + 1
-        area = cv2.erode(resize_nearest(truth, (h, w)), np.ones((size, size), np.uint8))
-    elif clip.name == "dashcam":
-        sx, sy = w / 960.0, h / 540.0
-        x, y, bw, bh = DASHCAM_ROAD_PX
-        area[round(y * sy) : round((y + bh) * sy), round(x * sx) : round((x + bw) * sx)] = 255
-    else:
-        raise ValueError(f"no known ground for clip {clip.name!r}")
-    return area
+        return cv2.erode(resize_nearest(truth, full_shape), np.ones((size, size), np.uint8))
+    if clip.name == "dashcam":
+        return dashcam_box(DASHCAM_ROAD_PX, full_shape)
+    raise ValueError(f"no known ground for clip {clip.name!r}")
 
 
 def score_corners(
@@ -686,6 +687,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no real data at {REALDATA}: nothing to measure", file=sys.stderr)
         return 0
     extra = {str(p): load_params(p) for p in args.config}
+    for path, params in extra.items():
+        if params.frames.roi_px is not None:  # every measure scores the whole frame
+            parser.error(f"--config {path}: frames.roi_px is set; realdata.py scores whole frames")
     chosen = [c for c in CLIPS if c.name in args.clips.split(",")]
     limit = 6 if args.quick else None
     results: dict[str, dict[str, ClipResult]] = {}

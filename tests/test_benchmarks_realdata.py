@@ -111,3 +111,16 @@ def test_seeds_run_the_defaults_again_with_each_seed_and_report_the_range(
         realdata.main(["--quick", "--seeds", "x"])
     with pytest.raises(SystemExit):
         realdata.main(["--quick", "--seeds", "-1"])
+
+
+def test_a_config_with_a_region_of_interest_is_refused(tmp_path: Path) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import realdata
+    finally:
+        sys.path.pop(0)
+    config = tmp_path / "roi.toml"
+    config.write_text("[frames]\nroi_px = [0, 300, 960, 240]\n")
+    with pytest.raises(SystemExit) as stopped:
+        realdata.main(["--quick", "--clips", "openbot", "--config", str(config)])
+    assert stopped.value.code == 2  # argparse's usage error
