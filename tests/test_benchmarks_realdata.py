@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
-from tests.conftest import REALDATA
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import REALDATA, ROOT, load_script
 
 pytestmark = [
     pytest.mark.realdata,
@@ -18,12 +16,15 @@ pytestmark = [
 ]
 
 
-def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(tmp_path: Path) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import realdata
-    finally:
-        sys.path.pop(0)
+@pytest.fixture(scope="module")
+def realdata() -> ModuleType:
+    """Return benchmarks/realdata.py as a module."""
+    return load_script(ROOT / "benchmarks" / "realdata.py", "realdata_benchmark")
+
+
+def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(
+    realdata: ModuleType, tmp_path: Path
+) -> None:
     out = tmp_path / "figures.json"
     assert realdata.main(["--quick", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
@@ -45,12 +46,9 @@ def test_quick_run_measures_every_clip_for_the_defaults_and_the_paper(tmp_path: 
     assert camvid_corners[0] > 0.8 > 0.3 > camvid_corners[1]
 
 
-def test_strides_keep_every_kth_frame_and_are_reported(tmp_path: Path) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import realdata
-    finally:
-        sys.path.pop(0)
+def test_strides_keep_every_kth_frame_and_are_reported(
+    realdata: ModuleType, tmp_path: Path
+) -> None:
     clip = next(c for c in realdata.CLIPS if c.name == "openbot")
     frames = list(realdata.frames_of(clip, 7, stride=3))
     every = list(realdata.frames_of(clip, 7))
@@ -70,13 +68,8 @@ def test_strides_keep_every_kth_frame_and_are_reported(tmp_path: Path) -> None:
 
 
 def test_seeds_run_the_defaults_again_with_each_seed_and_report_the_range(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    realdata: ModuleType, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import realdata
-    finally:
-        sys.path.pop(0)
     drawn: list[tuple[int, int]] = []
     run_clip = realdata.run_clip
 
@@ -113,12 +106,9 @@ def test_seeds_run_the_defaults_again_with_each_seed_and_report_the_range(
         realdata.main(["--quick", "--seeds", "-1"])
 
 
-def test_a_config_with_a_region_of_interest_is_refused(tmp_path: Path) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import realdata
-    finally:
-        sys.path.pop(0)
+def test_a_config_with_a_region_of_interest_is_refused(
+    realdata: ModuleType, tmp_path: Path
+) -> None:
     config = tmp_path / "roi.toml"
     config.write_text("[frames]\nroi_px = [0, 300, 960, 240]\n")
     with pytest.raises(SystemExit) as stopped:

@@ -2,26 +2,20 @@
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 from types import ModuleType
 
 import cv2
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import ROOT, load_script
 
 
 @pytest.fixture(scope="module")
 def realdata() -> ModuleType:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import realdata as module
-    finally:
-        sys.path.pop(0)
-    return module
+    """Return benchmarks/realdata.py as a module."""
+    return load_script(ROOT / "benchmarks" / "realdata.py", "realdata_benchmark")
 
 
 def textured(shape: tuple[int, int], seed: int = 0) -> np.ndarray:
