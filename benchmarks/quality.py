@@ -985,13 +985,14 @@ tolerance change does not reach the closed loop (the simulator sets its own tole
 
 
 def keep_realdata_section(doc: Path, text: str) -> str:
-    """Return the new page with the real-footage section of the old one (realdata.py's)."""
+    """Return the new page with the old one's real-footage section (realdata.py's) and the
+    notes written after it, from its start marker to the end of the page."""
     start, end = "<!-- realdata:start", "<!-- realdata:end -->"
     old = doc.read_text(encoding="utf-8") if doc.exists() else ""
     if start not in old or end not in old:
         return text
-    section = old[old.index(start) : old.index(end) + len(end)]
-    return text.rstrip("\n") + "\n\n" + section + "\n"
+    kept = old[old.index(start) :].rstrip("\n")
+    return text.rstrip("\n") + "\n\n" + kept + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import cv2
 
@@ -122,3 +123,13 @@ def test_the_robust_fits_other_seeds_are_settings_of_their_own() -> None:
     from vpcli.config import PipelineParams
 
     assert PipelineParams().with_overrides({"plane.seed": 2}).plane.seed == 2
+
+
+def test_the_real_footage_section_and_the_notes_after_it_are_kept(tmp_path: Path) -> None:
+    quality: Any = load_benchmark()
+    doc = tmp_path / "benchmarks.md"
+    section = "<!-- realdata:start (x) -->\n## Real footage\n| a |\n<!-- realdata:end -->"
+    doc.write_text(f"# old\n\nold tables\n\n{section}\n\n### A note after it\n\nkept.\n")
+    page = quality.keep_realdata_section(doc, "# new\n\nnew tables\n")
+    assert page == f"# new\n\nnew tables\n\n{section}\n\n### A note after it\n\nkept.\n"
+    assert quality.keep_realdata_section(tmp_path / "absent.md", "# new\n") == "# new\n"
